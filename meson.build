@@ -1,0 +1,14 @@
+project('fesla', 'c',
+  version: '0.1.0',
+  license: 'MIT',
+  meson_version: '>= 0.63',
+  default_options: ['c_std=c17', 'warning_level=2', 'buildtype=debugoptimized'])
+
+cc = meson.get_compiler('c')
+libm = cc.find_library('m', required: false)
+jansson = dependency('jansson')
+
+add_project_arguments('-D_GNU_SOURCE', language: 'c')
+
+subdir('patterns')
+subdir('tests')

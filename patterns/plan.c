@@ -1,0 +1,614 @@
+/* plan.c — from raw trajectory to the sample stream the stage and the beam actually get.
+ *
+ * Building a plan is cheap: the surfaces become a list of pieces (raster.c) and the shutter
+ * windows follow from which pieces cut. Samples are then produced on demand, so a plan of a
+ * million samples costs no more memory than one of a thousand. For each sample n:
+ *   1. the reference is shaped (each axis convolved with its impulses) and fed forward through
+ *      the centred model inverse, evaluated one delay plus half a hold ahead: u[n];
+ *   2. every model of the family (nominal and each edge of the uncertainty box) is advanced
+ *      with the held, delayed command, exactly (matrix exponential, no integration error);
+ *   3. each laser pulse falling in this sample interval is placed on the fixed grid k/rep and
+ *      the gate is opened for it only if all copies of the shaped reference lie in one cutting
+ *      piece *and* every model puts the focus within tolerance of the bounded surface and
+ *      outside every keep-out. The gate sample is the one the pulse sees after the picker's
+ *      delay; the stream is emitted a few samples late so that decision is always made.
+ * Time is the integer sample index; t = n / rate is recomputed, never accumulated.
+ */
+#include "internal.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define MAX_DELAY 64
+#define MAX_WINDOWS 1024
+#define TCACHE 32
+
+struct pending {
+    int64_t n;
+    double cmd[3], act[3];
+    int npulse, nwant;
+};
+
+struct fesla_plan {
+    fesla_pattern *pat;
+    fesla_model model;
+    fesla_plan_options opt;
+    struct family fam;
+    struct feedforward ff;
+    struct design D;
+    struct traj tr;
+    double dt;
+    int64_t nsamples;
+    char raster[64];
+    int nwin;
+    int64_t win_a[MAX_WINDOWS], win_b[MAX_WINDOWS]; /* shutter open over [a, b] */
+    int nwarn;
+    char warn[8][192];
+
+    /* stream state */
+    int64_t n;       /* next sample to compute */
+    int64_t emitted; /* next sample to emit */
+    int64_t k;       /* next pulse index */
+    int cursor[3][MAX_IMPULSES];
+    int ecursor[3][MAX_IMPULSES];
+    struct axis_dt adt[MAX_FAMILY][3];
+    double x[MAX_FAMILY][3][2];
+    double uhist[MAX_DELAY + 1][3]; /* ring of past commands */
+    struct pending *buf;            /* samples computed but not yet emitted */
+    int nbuf, lookahead;
+    uint8_t last_gate;
+    /* Pulses fall at a few phases inside a sample (4 for 16 kHz in 20 kHz); the exact
+     * inter-sample propagators for those phases are computed once. */
+    int ntc;
+    struct {
+        int64_t key;
+        struct axis_dt sub[MAX_FAMILY][3];
+    } tc[TCACHE];
+};
+
+void fesla_plan_options_default(fesla_plan_options *o)
+{
+    memset(o, 0, sizeof *o);
+    o->rate_hz = 20000;
+    o->rep_rate_hz = 16000;
+    o->gate_delay_s = 5e-6;
+    o->shutter_open_delay_s = 1.5e-3;
+    o->shutter_close_delay_s = 1.5e-3;
+    o->tolerance_um = 0;
+    for (int i = 0; i < 3; i++)
+        o->anchor_stage_um[i] = 100;
+    o->rotation[0] = o->rotation[4] = o->rotation[8] = 1;
+    o->max_samples = 20000000; /* 1000 s at 20 kHz */
+    o->max_duration_s = 60;
+    o->shaper = FESLA_SHAPER_AUTO;
+    o->speed = 1;
+}
+
+static void warn(fesla_plan *p, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void warn(fesla_plan *p, const char *fmt, ...)
+{
+    if (p->nwarn >= 8)
+        return;
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(p->warn[p->nwarn++], sizeof p->warn[0], fmt, ap);
+    va_end(ap);
+}
+
+static int check_options(const fesla_plan_options *o, fesla_error *err)
+{
+    char v[64];
+#define BAD(field, val, ...)                                                                       \
+    do {                                                                                           \
+        snprintf(v, sizeof v, "%.9g", (double)(val));                                              \
+        fesla__error(err, field, v, __VA_ARGS__);                                                  \
+        return -1;                                                                                 \
+    } while (0)
+    if (!(o->rate_hz >= 100 && o->rate_hz <= 1e6))
+        BAD("rate_hz", o->rate_hz, "must be in [100, 1e6] Hz");
+    if (!(o->rep_rate_hz >= 1 && o->rep_rate_hz <= 1e8))
+        BAD("rep_rate_hz", o->rep_rate_hz, "must be in [1, 1e8] Hz");
+    if (!(o->gate_delay_s >= 0 && o->gate_delay_s < 0.1))
+        BAD("gate_delay_s", o->gate_delay_s, "must be in [0, 0.1) s");
+    if (!(o->shutter_open_delay_s >= 0 && o->shutter_open_delay_s < 1))
+        BAD("shutter_open_delay_s", o->shutter_open_delay_s, "must be in [0, 1) s");
+    if (!(o->shutter_close_delay_s >= 0 && o->shutter_close_delay_s < 1))
+        BAD("shutter_close_delay_s", o->shutter_close_delay_s, "must be in [0, 1) s");
+    if (!(o->tolerance_um >= 0 && o->tolerance_um <= 100))
+        BAD("tolerance_um", o->tolerance_um, "must be in (0, 100] um (0 keeps the pattern's)");
+    if (!(o->speed > 0 && o->speed <= 4))
+        BAD("speed", o->speed, "must be in (0, 4]");
+    if (!(o->max_duration_s > 0) || !(o->max_samples > 0))
+        BAD("max_duration_s", o->max_duration_s, "budget must be positive");
+    for (int i = 0; i < 3; i++)
+        if (!isfinite(o->from_um[i]) || fabs(o->from_um[i]) > 1e4)
+            BAD("from", o->from_um[i], "must be finite and within 1e4 um");
+    for (int i = 0; i < 9; i++)
+        if (!isfinite(o->rotation[i]))
+            BAD("rotation", o->rotation[i], "must be finite");
+#undef BAD
+    return 0;
+}
+
+/* Lower bound of the time a part needs: area over the widest possible swath at cut speed. */
+static double part_time_bound(const struct part *p, double rep)
+{
+    double swath = fmax(p->axial_um, p->lateral_um) * 1.5;
+    return part_area(p) / (swath * p->spacing_um * rep);
+}
+
+static void design_numbers(fesla_plan *P, fesla_shaper kind)
+{
+    struct design *D = &P->D;
+    const fesla_model *m = &P->model;
+    memset(D, 0, sizeof *D);
+    shaping_design(&D->shape, kind, m);
+    D->model = &P->model;
+    D->opt = &P->opt;
+    D->fam = &P->fam;
+    D->ff = &P->ff;
+    D->vmax = m->v_max_um_s * 0.96;
+    D->amax = m->a_max_um_s2 * 0.96;
+    D->jmax = m->j_max_um_s3 * 0.96;
+    D->rep_hz = P->opt.rep_rate_hz;
+    D->speed = P->opt.speed;
+    for (int k = 0; k < 3; k++) {
+        D->tau_spread[k] = P->ff.tau_spread[k];
+        D->kappa_spread[k] = P->ff.kappa_spread[k];
+    }
+    double fmin_hz = INFINITY;
+    for (int k = 0; k < 3; k++)
+        fmin_hz = fmin(fmin_hz, m->axis[k].f_hz * (1 + m->f_rel_lo));
+    double period = 1 / fmin_hz;
+    bool shaped = D->shape.kind != FESLA_SHAPER_NONE;
+    /* Settling before an edge: a shaper cancels ringing within its own span; without one the
+     * family needs about a period for the ringing of a turnaround to die down. */
+    D->t_pre = shaped ? 0.1 * period : 0.6 * period;
+    D->t_post = 0.02 * period;
+    D->t_approach = shaped ? 0.9 * period : 1.3 * period;
+}
+
+static void add_window(fesla_plan *P, double t_first, double t_last)
+{
+    /* commanded open so that the shutter is open at t - delay for every pulse in range */
+    int64_t a = (int64_t)floor((t_first - P->opt.shutter_open_delay_s) / P->dt) - 2;
+    int64_t b = (int64_t)floor((t_last - P->opt.shutter_close_delay_s) / P->dt) + 2;
+    if (a < 0)
+        a = 0;
+    if (b < a)
+        return;
+    /* merge with the previous window unless the gap is long enough to close and reopen */
+    double gap = 2 * (P->opt.shutter_open_delay_s + P->opt.shutter_close_delay_s) + 5e-3;
+    if (P->nwin > 0 && (a - P->win_b[P->nwin - 1]) * P->dt < gap) {
+        P->win_b[P->nwin - 1] = b;
+        return;
+    }
+    if (P->nwin < MAX_WINDOWS) {
+        P->win_a[P->nwin] = a;
+        P->win_b[P->nwin] = b;
+        P->nwin++;
+    } else {
+        P->win_b[P->nwin - 1] = b;
+    }
+}
+
+static int build(fesla_plan *P, fesla_error *err)
+{
+    fesla_pattern *pat = P->pat;
+    struct traj *tr = &P->tr;
+    traj_init(tr);
+
+    /* budget before any work: a plan that cannot fit is refused with its size */
+    double tmin = 0;
+    for (int i = 0; i < pat->nparts; i++)
+        tmin += part_time_bound(&pat->parts[i], P->opt.rep_rate_hz);
+    if (tmin > P->opt.max_duration_s) {
+        char v[48];
+        snprintf(v, sizeof v, "at least %.3g s", tmin);
+        fesla__error(err, "duration", v, "exceeds the plan budget of %g s", P->opt.max_duration_s);
+        return -1;
+    }
+
+    struct piece *h = traj_push(tr, PIECE_HOLD);
+    if (!h)
+        goto oom;
+    v3_copy(h->hold.p, P->opt.from_um);
+    h->T = 3 * P->dt;
+    tr->t = h->T;
+
+    /* parts in travel-minimising order: always the nearest next */
+    bool *done = calloc(pat->nparts, sizeof *done);
+    if (!done)
+        goto oom;
+    char names[64] = "";
+    for (int it = 0; it < pat->nparts; it++) {
+        struct kstate cur;
+        traj_end_state(tr, &cur);
+        int best = -1;
+        double bd = INFINITY;
+        for (int i = 0; i < pat->nparts; i++) {
+            double d = v3_dist(cur.p, pat->parts[i].c);
+            if (!done[i] && d < bd)
+                bd = d, best = i;
+        }
+        done[best] = true;
+        struct raster_out ro = {"", 0, false};
+        if (raster_part(tr, pat, best, &P->D, &ro, err)) {
+            free(done);
+            return -1;
+        }
+        if (ro.stage_clipped)
+            warn(P, "%s: part of the surface lies outside the stage range and is not cut",
+                 pat->parts[best].path[0] ? pat->parts[best].path : "pattern");
+        if (!strstr(names, ro.name) && strlen(names) + strlen(ro.name) + 2 < sizeof names) {
+            if (names[0])
+                strcat(names, "+");
+            strcat(names, ro.name);
+        }
+        if (tr->t > P->opt.max_duration_s)
+            break;
+    }
+    free(done);
+    snprintf(P->raster, sizeof P->raster, "%s", names);
+
+    struct kstate home = {0};
+    v3_copy(home.p, P->opt.from_um);
+    traj_move(tr, &home, &P->D, 0);
+    if (tr->oom || tr->pool.oom)
+        goto oom;
+
+    double total = tr->t + P->D.shape.tmax;
+    P->nsamples = (int64_t)ceil(total / P->dt) + P->model.delay_samples + 4;
+    if (total > P->opt.max_duration_s || P->nsamples > P->opt.max_samples) {
+        char v[48];
+        snprintf(v, sizeof v, "%.6g s (%lld samples)", total, (long long)P->nsamples);
+        fesla__error(err, "duration", v, "exceeds the plan budget of %g s / %lld samples",
+                     P->opt.max_duration_s, (long long)P->opt.max_samples);
+        return -1;
+    }
+
+    /* shutter windows: where a cutting piece can have the shaped motion fully inside it */
+    for (int i = 0; i < tr->n; i++) {
+        const struct piece *pc = &tr->p[i];
+        if (pc->cut < 0)
+            continue;
+        double a = pc->t0 + P->D.shape.tmax, b = pc->t0 + pc->T + P->D.shape.tmin;
+        if (b > a)
+            add_window(P, a, b);
+    }
+    if (P->nwin == 0) {
+        fesla__error(err, "pattern", "", "nothing to cut: every part was clipped away");
+        return -1;
+    }
+    return 0;
+oom:
+    fesla__error(err, "plan", "", "out of memory");
+    return -1;
+}
+
+fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model,
+                              const fesla_plan_options *opt, fesla_error *err)
+{
+    if (!pat || !model) {
+        fesla__error(err, "plan", "", "needs a pattern and a model");
+        return NULL;
+    }
+    fesla_plan_options o;
+    if (opt)
+        o = *opt;
+    else
+        fesla_plan_options_default(&o);
+    if (check_options(&o, err))
+        return NULL;
+    fesla_plan *P = calloc(1, sizeof *P);
+    if (!P) {
+        fesla__error(err, "plan", "", "out of memory");
+        return NULL;
+    }
+    P->pat = fesla_pattern_parse(pat->json, strlen(pat->json), err);
+    if (!P->pat) {
+        free(P);
+        return NULL;
+    }
+    if (o.tolerance_um > 0)
+        pattern_set_tolerance(P->pat, o.tolerance_um);
+    P->model = *model;
+    if (P->model.delay_samples > MAX_DELAY) {
+        char v[32];
+        snprintf(v, sizeof v, "%d", P->model.delay_samples);
+        fesla__error(err, "delay_samples", v, "must be at most %d", MAX_DELAY);
+        fesla_plan_free(P);
+        return NULL;
+    }
+    P->opt = o;
+    P->dt = 1 / o.rate_hz;
+    P->lookahead = (int)ceil(o.gate_delay_s * o.rate_hz) + 4;
+    P->nbuf = P->lookahead + 8;
+    P->buf = calloc(P->nbuf, sizeof *P->buf);
+    if (!P->buf) {
+        fesla__error(err, "plan", "", "out of memory");
+        fesla_plan_free(P);
+        return NULL;
+    }
+    model_family(&P->model, &P->fam);
+    model_feedforward(&P->model, &P->fam, &P->ff);
+
+    fesla_shaper sk = o.shaper;
+    if (sk == FESLA_SHAPER_AUTO) {
+        /* measured (tests/bench/plan): a ZV shaper wins on lines and rings, where turnarounds
+         * are the events that excite the stage; a spiral has none, and shaping would only
+         * delay it and bend its rings */
+        bool all_cups = true;
+        for (int i = 0; i < P->pat->nparts; i++)
+            all_cups &= P->pat->parts[i].type == PART_CUP;
+        sk = all_cups ? FESLA_SHAPER_NONE : FESLA_SHAPER_ZV;
+    }
+    design_numbers(P, sk);
+    double tol = INFINITY;
+    for (int i = 0; i < P->pat->nparts; i++)
+        tol = fmin(tol, P->pat->parts[i].tol_um);
+    /* the gate keeps 10 % of the tolerance for what the family does not model */
+    P->D.tol_gate = 0.9 * tol;
+    P->D.normal_budget_um = 0.45 * tol;
+
+    if (build(P, err)) {
+        fesla_plan_free(P);
+        return NULL;
+    }
+    fesla_plan_rewind(P);
+    return P;
+}
+
+void fesla_plan_free(fesla_plan *P)
+{
+    if (!P)
+        return;
+    traj_free(&P->tr);
+    fesla_pattern_free(P->pat);
+    free(P->buf);
+    free(P);
+}
+
+int64_t fesla_plan_samples(const fesla_plan *P) { return P->nsamples; }
+double fesla_plan_rate(const fesla_plan *P) { return P->opt.rate_hz; }
+const char *fesla_plan_raster(const fesla_plan *P) { return P->raster; }
+const char *fesla_plan_shaper_name(const fesla_plan *P) { return shaper_name(P->D.shape.kind); }
+const fesla_pattern *plan_pattern(const fesla_plan *P) { return P->pat; }
+const fesla_pattern *fesla_plan_pattern(const fesla_plan *P) { return P->pat; }
+const fesla_model *plan_model(const fesla_plan *P) { return &P->model; }
+const fesla_plan_options *plan_options(const fesla_plan *P) { return &P->opt; }
+
+int plan_warnings(const fesla_plan *P, char (*w)[192], int max)
+{
+    int n = P->nwarn < max ? P->nwarn : max;
+    for (int i = 0; i < n; i++)
+        memcpy(w[i], P->warn[i], sizeof w[i]);
+    return n;
+}
+
+void fesla_plan_rewind(fesla_plan *P)
+{
+    P->n = 0;
+    P->emitted = 0;
+    P->k = 0;
+    P->last_gate = 0;
+    P->ntc = 0;
+    for (int i = 0; i < P->nbuf; i++)
+        P->buf[i].n = -1;
+    memset(P->cursor, 0, sizeof P->cursor);
+    memset(P->ecursor, 0, sizeof P->ecursor);
+    for (int m = 0; m < P->fam.n; m++)
+        for (int a = 0; a < 3; a++) {
+            axis_discretise(&P->adt[m][a], P->model.axis[a].f_hz * P->fam.f_scale[m],
+                            P->model.axis[a].zeta * P->fam.zeta_scale[m], P->dt);
+            P->x[m][a][0] = P->opt.from_um[a];
+            P->x[m][a][1] = 0;
+        }
+    for (int i = 0; i <= MAX_DELAY; i++)
+        v3_copy(P->uhist[i], P->opt.from_um);
+}
+
+/* The shaped reference and its command at sample n. */
+static void command(fesla_plan *P, int64_t n, double u[3])
+{
+    double t = ((double)n + P->model.delay_samples + 0.5) * P->dt;
+    for (int a = 0; a < 3; a++) {
+        const struct shaper *s = &P->D.shape.ax[a];
+        double x = 0, v = 0, acc = 0;
+        for (int i = 0; i < s->n; i++) {
+            struct kstate ks;
+            traj_eval(&P->tr, t - s->t[i], &P->cursor[a][i], &ks);
+            x += s->A[i] * ks.p[a];
+            v += s->A[i] * ks.v[a];
+            acc += s->A[i] * ks.a[a];
+        }
+        u[a] = x + P->ff.tau[a] * v + P->ff.kappa[a] * acc;
+    }
+}
+
+/* Which cutting piece the shaped reference is entirely inside at time t, or -1. */
+static int eligible(fesla_plan *P, double t)
+{
+    int piece = -2;
+    for (int a = 0; a < 3; a++) {
+        const struct shaper *s = &P->D.shape.ax[a];
+        for (int i = 0; i < s->n; i++) {
+            int j = traj_find(&P->tr, t - s->t[i], &P->ecursor[a][i]);
+            if (P->tr.p[j].cut < 0 || t - s->t[i] < P->tr.p[j].t0 ||
+                t - s->t[i] > P->tr.p[j].t0 + P->tr.p[j].T)
+                return -1;
+            if (piece == -2)
+                piece = j;
+            else if (piece != j)
+                return -1;
+        }
+    }
+    return piece;
+}
+
+/* Inter-sample propagators for phase tau, from the cache when the phase repeats. */
+static const struct axis_dt (*propagators(fesla_plan *P, double tau))[3]
+{
+    int64_t key = llround(tau * 1e12);
+    for (int i = 0; i < P->ntc; i++)
+        if (P->tc[i].key == key)
+            return P->tc[i].sub;
+    int slot = P->ntc < TCACHE ? P->ntc++ : (int)(key % TCACHE);
+    P->tc[slot].key = key;
+    for (int m = 0; m < P->fam.n; m++)
+        for (int a = 0; a < 3; a++)
+            axis_discretise(&P->tc[slot].sub[m][a], P->adt[m][a].w / (2 * M_PI),
+                            P->adt[m][a].zeta, tau);
+    return P->tc[slot].sub;
+}
+
+static double model_at(const struct axis_dt *sub, const double xs[2], double u)
+{
+    return sub->Ad[0][0] * xs[0] + sub->Ad[0][1] * xs[1] + sub->Bd[0] * u;
+}
+
+static bool in_stage(const fesla_plan *P, const double x[3])
+{
+    for (int k = 0; k < 3; k++) {
+        double s = P->opt.anchor_stage_um[k] - v3_dot(&P->opt.rotation[3 * k], x);
+        if (s < P->model.axis[k].min_um || s > P->model.axis[k].max_um)
+            return false;
+    }
+    return true;
+}
+
+/* Decide pulse k: every model on the surface of the piece's part, outside keep-outs. */
+static bool want_pulse(fesla_plan *P, double tk, int64_t n, const double uin[3])
+{
+    int pi = eligible(P, tk);
+    if (pi < 0)
+        return false;
+    const struct part *part = &P->pat->parts[P->tr.p[pi].part];
+    double tau = tk - n * P->dt;
+    const struct axis_dt(*sub)[3] = propagators(P, tau);
+    for (int m = 0; m < P->fam.n; m++) {
+        double pos[3];
+        for (int a = 0; a < 3; a++)
+            pos[a] = tau > 0 ? model_at(&sub[m][a], P->x[m][a], uin[a]) : P->x[m][a][0];
+        if (surface_distance(part, pos) > P->D.tol_gate)
+            return false;
+        for (int i = 0; i < P->pat->nparts; i++)
+            if (part_in_keep_out(&P->pat->parts[i], pos, 0.02))
+                return false;
+        if (!in_stage(P, pos))
+            return false;
+    }
+    return true;
+}
+
+static bool shutter_at(const fesla_plan *P, int64_t n)
+{
+    for (int i = 0; i < P->nwin; i++)
+        if (n >= P->win_a[i] && n <= P->win_b[i])
+            return true;
+    return false;
+}
+
+/* Compute sample n into the ring, advance the family, decide pulses in [n dt, (n+1) dt). */
+static void step(fesla_plan *P)
+{
+    int64_t n = P->n;
+    struct pending *pe = &P->buf[n % P->nbuf];
+    memset(pe, 0, sizeof *pe);
+    pe->n = n;
+    double u[3];
+    command(P, n, u);
+    v3_copy(pe->cmd, u);
+    for (int a = 0; a < 3; a++)
+        pe->act[a] = P->x[0][a][0];
+    /* command history: uhist[n % (MAX_DELAY+1)] = u[n] */
+    v3_copy(P->uhist[n % (MAX_DELAY + 1)], u);
+    int d = P->model.delay_samples;
+    const double *uin = P->uhist[((n - d) % (MAX_DELAY + 1) + (MAX_DELAY + 1)) % (MAX_DELAY + 1)];
+    double uin_[3];
+    if (n - d < 0)
+        v3_copy(uin_, P->opt.from_um);
+    else
+        v3_copy(uin_, uin);
+
+    /* pulses in this interval */
+    double t_end = (n + 1) * P->dt;
+    for (;;) {
+        double tk = (double)P->k / P->opt.rep_rate_hz;
+        if (tk >= t_end)
+            break;
+        double g = (tk - P->opt.gate_delay_s) * P->opt.rate_hz;
+        int64_t gn = (int64_t)floor(g + 1e-9);
+        bool w = want_pulse(P, tk, n, uin_);
+        if (gn >= 0 && gn > n - P->nbuf) {
+            struct pending *gp = &P->buf[gn % P->nbuf];
+            if (gp->n == gn) {
+                gp->npulse++;
+                gp->nwant += w;
+                /* a pulse right on a sample boundary: keep both neighbours consistent */
+                double fr = g - floor(g + 1e-9);
+                if ((fr < 2e-9 || fr > 1 - 2e-9) && gn - 1 > n - P->nbuf && gn >= 1) {
+                    struct pending *gq = &P->buf[(gn - 1) % P->nbuf];
+                    if (gq->n == gn - 1) {
+                        gq->npulse++;
+                        gq->nwant += w;
+                    }
+                }
+            }
+        }
+        P->k++;
+    }
+    for (int m = 0; m < P->fam.n; m++)
+        for (int a = 0; a < 3; a++) {
+            const struct axis_dt *ad = &P->adt[m][a];
+            double x0 = P->x[m][a][0], x1 = P->x[m][a][1];
+            P->x[m][a][0] = ad->Ad[0][0] * x0 + ad->Ad[0][1] * x1 + ad->Bd[0] * uin_[a];
+            P->x[m][a][1] = ad->Ad[1][0] * x0 + ad->Ad[1][1] * x1 + ad->Bd[1] * uin_[a];
+        }
+    P->n++;
+}
+
+static void emit(fesla_plan *P, fesla_sample *s)
+{
+    int64_t n = P->emitted;
+    struct pending *pe = &P->buf[n % P->nbuf];
+    s->n = n;
+    v3_copy(s->cmd, pe->cmd);
+    v3_copy(s->act, pe->act);
+    uint8_t g;
+    if (pe->npulse > 0) {
+        g = pe->nwant == pe->npulse;
+    } else {
+        /* no pulse sees this sample: keep the gate as it was unless the next pulse sample
+         * wants it off (no gate edges without a reason) */
+        g = P->last_gate;
+        for (int64_t j = n + 1; j < P->n && j <= n + 3; j++) {
+            struct pending *q = &P->buf[j % P->nbuf];
+            if (q->npulse > 0) {
+                g = g && q->nwant == q->npulse;
+                break;
+            }
+        }
+    }
+    if (n >= P->nsamples - 2)
+        g = 0;
+    s->gate = g;
+    P->last_gate = g;
+    s->shutter = shutter_at(P, n);
+    P->emitted++;
+}
+
+size_t fesla_plan_read(fesla_plan *P, fesla_sample *buf, size_t max)
+{
+    size_t got = 0;
+    while (got < max && P->emitted < P->nsamples) {
+        /* compute far enough ahead that every pulse seeing `emitted` has been decided */
+        while (P->n < P->nsamples && P->n <= P->emitted + P->lookahead)
+            step(P);
+        if (P->n <= P->emitted) /* tail: the last samples need no look-ahead */
+            step(P);
+        emit(P, &buf[got++]);
+    }
+    return got;
+}

@@ -1,0 +1,199 @@
+/* tests/bench/plan — the planner's speed and accuracy on the paper's patterns.
+ *
+ *   plan [--repeats N] [--sweep] [--shaper KIND] [--json] PATTERN.json...
+ *
+ * For every pattern: planning CPU time (p50/p99 over repeats: building the plan and producing
+ * every sample with its robust gate), the plan's duration and pulses, and placement p99 and
+ * coverage of the delivered pulses on the nominal stage and on stages whose frequency is 10 %
+ * low/high or whose damping is 30 % low. --sweep adds the run-time-against-error table: the
+ * speed knob from 0.5 to 2 (1 = the planner's robust choice) against duration and worst-case
+ * p99/coverage. Prints a table, and with --json one JSON object per line.
+ * Never a timed test: run it, read the numbers (tests/bench/README.md).
+ */
+#include "fesla-patterns.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static double cpu_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+static char *slurp(const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return NULL;
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    char *b = malloc(n + 1);
+    if (b && fread(b, 1, n, f) != (size_t)n) {
+        free(b);
+        b = NULL;
+    }
+    if (b)
+        b[n] = 0;
+    fclose(f);
+    return b;
+}
+
+static int cmp(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static const char *base(const char *p)
+{
+    const char *s = strrchr(p, '/');
+    return s ? s + 1 : p;
+}
+
+struct judged {
+    fesla_summary s[4];
+};
+
+static const char *MODEL_NAMES[4] = {"nominal", "f-10%", "f+10%", "zeta-30%"};
+
+static int judge(fesla_plan *plan, const fesla_model *m, struct judged *j)
+{
+    fesla_model models[4] = {*m, fesla_model_perturbed(m, 0.9, 1), fesla_model_perturbed(m, 1.1, 1),
+                             fesla_model_perturbed(m, 1, 0.7)};
+    fesla_error e;
+    for (int i = 0; i < 4; i++)
+        if (fesla_plan_evaluate(plan, &models[i], 1, &j->s[i], &e)) {
+            fprintf(stderr, "evaluate: %s: %s\n", e.field, e.problem);
+            return -1;
+        }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    int repeats = 30, sweep = 0, json = 0;
+    fesla_plan_options opt;
+    fesla_plan_options_default(&opt);
+    int first = 1;
+    for (; first < argc && argv[first][0] == '-'; first++) {
+        if (!strcmp(argv[first], "--repeats") && first + 1 < argc)
+            repeats = atoi(argv[++first]);
+        else if (!strcmp(argv[first], "--sweep"))
+            sweep = 1;
+        else if (!strcmp(argv[first], "--json"))
+            json = 1;
+        else if (!strcmp(argv[first], "--shaper") && first + 1 < argc) {
+            const char *k = argv[++first];
+            opt.shaper = !strcmp(k, "none")  ? FESLA_SHAPER_NONE
+                         : !strcmp(k, "zv")  ? FESLA_SHAPER_ZV
+                         : !strcmp(k, "mzv") ? FESLA_SHAPER_MZV
+                         : !strcmp(k, "zvd") ? FESLA_SHAPER_ZVD
+                         : !strcmp(k, "ei")  ? FESLA_SHAPER_EI
+                                             : FESLA_SHAPER_AUTO;
+        } else {
+            fprintf(stderr, "usage: plan [--repeats N] [--sweep] [--shaper K] [--json] P.json...\n");
+            return 2;
+        }
+    }
+    if (repeats < 1)
+        repeats = 1;
+    fesla_model model;
+    fesla_model_p545(&model);
+    static fesla_sample buf[4096];
+    printf("%-24s %7s %7s %6s %6s | %-13s | %-13s | %-13s | %-13s | %5s %5s %5s\n", "pattern",
+           "cpu50ms", "cpu99ms", "dur_ms", "pulses", "nominal p99/cov", "f-10% p99/cov",
+           "f+10% p99/cov", "z-30% p99/cov", "v/vmx", "a/amx", "j/jmx");
+    int bad = 0;
+    for (int a = first; a < argc; a++) {
+        char *text = slurp(argv[a]);
+        fesla_error e;
+        fesla_pattern *pat = text ? fesla_pattern_parse(text, strlen(text), &e) : NULL;
+        free(text);
+        if (!pat) {
+            fprintf(stderr, "%s: cannot load\n", argv[a]);
+            bad = 1;
+            continue;
+        }
+        double *t = malloc(repeats * sizeof *t);
+        fesla_plan *plan = NULL;
+        for (int r = 0; r < repeats; r++) {
+            double t0 = cpu_now();
+            fesla_plan *p = fesla_plan_create(pat, &model, &opt, &e);
+            if (p)
+                while (fesla_plan_read(p, buf, 4096) > 0)
+                    ;
+            t[r] = (cpu_now() - t0) * 1e3;
+            if (!p) {
+                fprintf(stderr, "%s: %s: %s (got %s)\n", argv[a], e.field, e.problem, e.value);
+                bad = 1;
+                break;
+            }
+            if (r == repeats - 1)
+                plan = p;
+            else
+                fesla_plan_free(p);
+        }
+        if (!plan) {
+            free(t);
+            fesla_pattern_free(pat);
+            continue;
+        }
+        qsort(t, repeats, sizeof *t, cmp);
+        double p50 = t[repeats / 2], p99 = t[(int)((repeats - 1) * 0.99)];
+        struct judged j;
+        if (judge(plan, &model, &j)) {
+            bad = 1;
+        } else {
+            const fesla_summary *n = &j.s[0];
+            printf("%-24.24s %7.3f %7.3f %6.1f %6lld |", base(argv[a]), p50, p99,
+                   n->duration_s * 1e3, (long long)n->pulses);
+            for (int i = 0; i < 4; i++)
+                printf(" %5.3f %7.4f |", j.s[i].err_p99_um, j.s[i].coverage);
+            printf(" %5.2f %5.2f %5.2f  %s/%s\n", n->max_speed_um_s / model.v_max_um_s,
+                   n->max_accel_um_s2 / model.a_max_um_s2, n->max_jerk_um_s3 / model.j_max_um_s3,
+                   fesla_plan_raster(plan), fesla_plan_shaper_name(plan));
+            if (json) {
+                printf("{\"pattern\":\"%s\",\"cpu_p50_ms\":%.4f,\"cpu_p99_ms\":%.4f,"
+                       "\"duration_ms\":%.3f,\"pulses\":%lld,\"raster\":\"%s\",\"shaper\":\"%s\"",
+                       base(argv[a]), p50, p99, n->duration_s * 1e3, (long long)n->pulses,
+                       fesla_plan_raster(plan), fesla_plan_shaper_name(plan));
+                for (int i = 0; i < 4; i++)
+                    printf(",\"%s\":{\"p99_um\":%.4f,\"max_um\":%.4f,\"coverage\":%.5f,"
+                           "\"keep_out_hits\":%lld}",
+                           MODEL_NAMES[i], j.s[i].err_p99_um, j.s[i].err_max_um, j.s[i].coverage,
+                           (long long)j.s[i].keep_out_hits);
+                printf(",\"max_speed\":%.1f,\"max_accel\":%.4g,\"max_jerk\":%.4g}\n",
+                       n->max_speed_um_s, n->max_accel_um_s2, n->max_jerk_um_s3);
+            }
+        }
+        if (sweep) {
+            printf("  speed  dur_ms  worst_p99  worst_cov\n");
+            for (double s = 0.5; s <= 2.001; s += 0.25) {
+                fesla_plan_options o2 = opt;
+                o2.speed = s;
+                fesla_plan *p = fesla_plan_create(pat, &model, &o2, &e);
+                if (!p || judge(p, &model, &j)) {
+                    printf("  %5.2f  (%s: %s)\n", s, e.field, e.problem);
+                    fesla_plan_free(p);
+                    continue;
+                }
+                double w99 = 0, wcov = 1;
+                for (int i = 0; i < 4; i++) {
+                    w99 = j.s[i].err_p99_um > w99 ? j.s[i].err_p99_um : w99;
+                    wcov = j.s[i].coverage < wcov ? j.s[i].coverage : wcov;
+                }
+                printf("  %5.2f  %6.1f  %9.3f  %9.4f\n", s, j.s[0].duration_s * 1e3, w99, wcov);
+                fesla_plan_free(p);
+            }
+        }
+        fesla_plan_free(plan);
+        fesla_pattern_free(pat);
+        free(t);
+    }
+    return bad;
+}

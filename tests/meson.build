@@ -1,0 +1,12 @@
+# tests/: one folder per part of the tree; suites are named after the folders, so
+# `meson test --suite patterns` runs exactly the planner's tests.
+cmocka = dependency('cmocka')
+python = find_program('/usr/bin/python3', 'python3')
+shared_dir = meson.project_source_root() / '..' / 'shared'
+test_env = environment()
+test_env.set('FESLA_SHARED_PATTERNS', shared_dir / 'patterns')
+test_env.set('FESLA_PLAN', fesla_plan.full_path())
+test_env.set('PYTHONDONTWRITEBYTECODE', '1')
+
+subdir('patterns')
+subdir('bench')
