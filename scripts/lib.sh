@@ -1,0 +1,27 @@
+# scripts/lib.sh — shared by scripts/demo and scripts/test: Debian packages, build directories.
+
+# Everything fesla builds and tests with, from Debian 12's archive only.
+BUILD_PACKAGES="gcc libc6-dev pkg-config meson ninja-build libjansson-dev"
+TEST_PACKAGES="libcmocka-dev python3 python3-numpy python3-scipy"
+
+# Install the Debian packages that are missing (apt-get update only when something is).
+ensure_packages() {
+    local missing=()
+    for p in "$@"; do
+        dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+    done
+    [ ${#missing[@]} -eq 0 ] && return 0
+    local sudo=""
+    [ "$(id -u)" -ne 0 ] && sudo="sudo"
+    echo "installing: ${missing[*]}"
+    export DEBIAN_FRONTEND=noninteractive
+    $sudo apt-get update -qq
+    $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+}
+
+# Configure (once) and build a build directory with extra meson options.
+build() {
+    local dir=$1; shift
+    [ -f "$dir/build.ninja" ] || meson setup "$dir" "$@" >/dev/null
+    meson compile -C "$dir" >/dev/null
+}
