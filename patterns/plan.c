@@ -50,8 +50,11 @@ struct fesla_plan {
     int64_t n;       /* next sample to compute */
     int64_t emitted; /* next sample to emit */
     int64_t k;       /* next pulse index */
-    int cursor[3][MAX_IMPULSES];
-    int ecursor[3][MAX_IMPULSES];
+    /* distinct impulse times over all axes (x and y share theirs), each evaluated once */
+    int nimp;
+    double imp_t[3 * MAX_IMPULSES], imp_w[3 * MAX_IMPULSES][3];
+    int cursor[3 * MAX_IMPULSES];
+    int ecursor[3 * MAX_IMPULSES];
     struct axis_dt adt[MAX_FAMILY][3];
     double x[MAX_FAMILY][3][2];
     double uhist[MAX_DELAY + 1][3]; /* ring of past commands */
@@ -345,6 +348,20 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
         sk = all_cups ? FESLA_SHAPER_NONE : FESLA_SHAPER_ZV;
     }
     design_numbers(P, sk);
+    P->nimp = 0;
+    for (int a = 0; a < 3; a++)
+        for (int i = 0; i < P->D.shape.ax[a].n; i++) {
+            double t = P->D.shape.ax[a].t[i];
+            int j = 0;
+            while (j < P->nimp && fabs(P->imp_t[j] - t) > 1e-12)
+                j++;
+            if (j == P->nimp) {
+                P->imp_t[j] = t;
+                memset(P->imp_w[j], 0, sizeof P->imp_w[j]);
+                P->nimp++;
+            }
+            P->imp_w[j][a] += P->D.shape.ax[a].A[i];
+        }
     double tol = INFINITY;
     for (int i = 0; i < P->pat->nparts; i++)
         tol = fmin(tol, P->pat->parts[i].tol_um);
@@ -413,36 +430,35 @@ void fesla_plan_rewind(fesla_plan *P)
 static void command(fesla_plan *P, int64_t n, double u[3])
 {
     double t = ((double)n + P->model.delay_samples + 0.5) * P->dt;
-    for (int a = 0; a < 3; a++) {
-        const struct shaper *s = &P->D.shape.ax[a];
-        double x = 0, v = 0, acc = 0;
-        for (int i = 0; i < s->n; i++) {
-            struct kstate ks;
-            traj_eval(&P->tr, t - s->t[i], &P->cursor[a][i], &ks);
-            x += s->A[i] * ks.p[a];
-            v += s->A[i] * ks.v[a];
-            acc += s->A[i] * ks.a[a];
+    double x[3] = {0, 0, 0}, v[3] = {0, 0, 0}, acc[3] = {0, 0, 0};
+    for (int i = 0; i < P->nimp; i++) {
+        struct kstate ks;
+        traj_eval(&P->tr, t - P->imp_t[i], &P->cursor[i], &ks);
+        for (int a = 0; a < 3; a++) {
+            double w = P->imp_w[i][a];
+            x[a] += w * ks.p[a];
+            v[a] += w * ks.v[a];
+            acc[a] += w * ks.a[a];
         }
-        u[a] = x + P->ff.tau[a] * v + P->ff.kappa[a] * acc;
     }
+    for (int a = 0; a < 3; a++)
+        u[a] = x[a] + P->ff.tau[a] * v[a] + P->ff.kappa[a] * acc[a];
 }
 
 /* Which cutting piece the shaped reference is entirely inside at time t, or -1. */
 static int eligible(fesla_plan *P, double t)
 {
     int piece = -2;
-    for (int a = 0; a < 3; a++) {
-        const struct shaper *s = &P->D.shape.ax[a];
-        for (int i = 0; i < s->n; i++) {
-            int j = traj_find(&P->tr, t - s->t[i], &P->ecursor[a][i]);
-            if (P->tr.p[j].cut < 0 || t - s->t[i] < P->tr.p[j].t0 ||
-                t - s->t[i] > P->tr.p[j].t0 + P->tr.p[j].T)
-                return -1;
-            if (piece == -2)
-                piece = j;
-            else if (piece != j)
-                return -1;
-        }
+    for (int i = 0; i < P->nimp; i++) {
+        double ti = t - P->imp_t[i];
+        int j = traj_find(&P->tr, ti, &P->ecursor[i]);
+        const struct piece *pc = &P->tr.p[j];
+        if (pc->cut < 0 || ti < pc->t0 || ti > pc->t0 + pc->T)
+            return -1;
+        if (piece == -2)
+            piece = j;
+        else if (piece != j)
+            return -1;
     }
     return piece;
 }

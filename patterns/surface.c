@@ -26,13 +26,13 @@ static double arc_distance(const struct part *p, const double x[3])
     double h = v3_dot(q, p->a);
     double dh = fmax(fabs(h) - p->length / 2, 0);
     double r1 = v3_dot(q, p->e1), r2 = v3_dot(q, p->e2);
-    double rho = hypot(r1, r2);
+    double rho = sqrt(r1 * r1 + r2 * r2);
     if (p->span >= 2 * M_PI - 1e-12)
-        return hypot(rho - p->radius, dh);
+        return sqrt(sqr(rho - p->radius) + dh * dh);
     double ang = atan2(r2, r1) - p->start;
     ang = ang - 2 * M_PI * floor(ang / (2 * M_PI)); /* [0, 2pi) */
     if (ang <= p->span)
-        return hypot(rho - p->radius, dh);
+        return sqrt(sqr(rho - p->radius) + dh * dh);
     /* nearer edge: angular distance to start (going down) or to start+span (going up) */
     double to_end = ang - p->span, to_start = 2 * M_PI - ang;
     double th = p->start + (to_end < to_start ? p->span : 0);
