@@ -58,6 +58,15 @@ int fesla_model_parse(fesla_model *m, const char *json, size_t len, fesla_error 
 /* Copy of m with every axis' frequency and damping scaled: the "stage that is off". */
 fesla_model fesla_model_perturbed(const fesla_model *m, double f_scale, double zeta_scale);
 
+/* The model's exact discrete-time dynamics, for simulators and test benches: per axis the
+ * state (position, velocity) advanced by dt with the input held (the delay is the caller's). */
+typedef struct fesla_dynamics {
+    double dt;
+    double Ad[3][2][2], Bd[3][2];
+} fesla_dynamics;
+void fesla_dynamics_init(fesla_dynamics *d, const fesla_model *m, double dt);
+void fesla_dynamics_step(const fesla_dynamics *d, double x[3][2], const double u[3]);
+
 /* ---- patterns --------------------------------------------------------------------------- */
 
 typedef struct fesla_pattern fesla_pattern;

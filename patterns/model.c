@@ -259,3 +259,23 @@ void model_feedforward(const fesla_model *m, const struct family *fam, struct fe
         ff->kappa_spread[k] = khi - klo;
     }
 }
+
+void fesla_dynamics_init(fesla_dynamics *d, const fesla_model *m, double dt)
+{
+    d->dt = dt;
+    for (int k = 0; k < 3; k++) {
+        struct axis_dt a;
+        axis_discretise(&a, m->axis[k].f_hz, m->axis[k].zeta, dt);
+        memcpy(d->Ad[k], a.Ad, sizeof a.Ad);
+        memcpy(d->Bd[k], a.Bd, sizeof a.Bd);
+    }
+}
+
+void fesla_dynamics_step(const fesla_dynamics *d, double x[3][2], const double u[3])
+{
+    for (int k = 0; k < 3; k++) {
+        double x0 = x[k][0], x1 = x[k][1];
+        x[k][0] = d->Ad[k][0][0] * x0 + d->Ad[k][0][1] * x1 + d->Bd[k][0] * u[k];
+        x[k][1] = d->Ad[k][1][0] * x0 + d->Ad[k][1][1] * x1 + d->Bd[k][1] * u[k];
+    }
+}

@@ -42,14 +42,17 @@ struct ctx {
     char path[96];
 };
 
+/* base.key (or base[i]), truncated to fit: paths are for messages only. */
 static void path_join(char *out, size_t n, const char *base, const char *key)
 {
-    if (!base[0])
-        snprintf(out, n, "%s", key);
-    else if (key[0] == '[')
-        snprintf(out, n, "%s%s", base, key);
-    else
-        snprintf(out, n, "%s.%s", base, key);
+    size_t lb = strnlen(base, n - 1);
+    memcpy(out, base, lb);
+    size_t k = lb;
+    if (lb && key[0] != '[' && k + 1 < n)
+        out[k++] = '.';
+    size_t lk = strnlen(key, n - 1 - k);
+    memcpy(out + k, key, lk);
+    out[k + lk] = 0;
 }
 
 static int fail(struct ctx *c, const char *key, const json_t *v, const char *fmt, ...)
