@@ -11,4 +11,6 @@ jansson = dependency('jansson')
 add_project_arguments('-D_GNU_SOURCE', language: 'c')
 
 subdir('patterns')
+subdir('drivers')
+subdir('daemon')
 subdir('tests')

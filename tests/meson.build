@@ -6,7 +6,9 @@ shared_dir = meson.project_source_root() / '..' / 'shared'
 test_env = environment()
 test_env.set('FESLA_SHARED_PATTERNS', shared_dir / 'patterns')
 test_env.set('FESLA_PLAN', fesla_plan.full_path())
+test_env.set('FESLAD', feslad.full_path())
 test_env.set('PYTHONDONTWRITEBYTECODE', '1')
 
 subdir('patterns')
+subdir('drivers')
 subdir('bench')

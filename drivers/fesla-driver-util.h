@@ -1,0 +1,29 @@
+/* fesla-driver-util.h — helpers every module links (drivers/options.c): option parsing that
+ * rejects unknown keys and bad values by name, and error formatting. Not part of the ABI:
+ * each module carries its own copy. */
+#ifndef FESLA_DRIVER_UTIL_H
+#define FESLA_DRIVER_UTIL_H
+
+#include "fesla-driver.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Fill `out` from opts per spec: defaults first, then every given key; an unknown key, a value
+ * that does not parse or lies outside [min, max] fails with FESLA_E_INVALID and a message
+ * "DEVICE: KEY: PROBLEM (got VALUE)". */
+int fesla_options_parse(const struct fesla_option_spec *spec, const struct fesla_options *opts,
+                        void *out, const char *device, struct fesla_derr *err);
+
+/* Set err (if not NULL) and return code. */
+int fesla_fail(struct fesla_derr *err, int code, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+const char *fesla_status_name(int code);
+const char *fesla_kind_name(uint32_t kind);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

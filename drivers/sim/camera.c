@@ -1,0 +1,511 @@
+/* camera.c — the simulated EM-CCD (a Hamamatsu C9100-13: 512 x 512, 16 bit).
+ *
+ * Frames come on time: in internal trigger, exposure k starts at acquisition start plus k
+ * intervals (frame transfer: the next exposure runs during the readout); with a software
+ * trigger, an exposure starts when triggered. After each exposure the camera thread looks the
+ * stage's true position up at mid-exposure, applies the ablations delivered so far to the
+ * specimen, renders the ROI (binned) at the focal plane the stage puts in focus, and adds EM-CCD
+ * noise (emccd.c). Frames wait in a small ring; a host that reads too slowly loses the oldest,
+ * and read_frame says so. Injected faults drop every N-th frame or deliver frames late.
+ */
+#include "emccd.h"
+#include "sim.h"
+#include "specimen.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+struct camera_opts {
+    struct sim_common_opts c;
+    int64_t width, height;
+    double pixel_um, readout_s, max_em_gain;
+    double exposure_ms, interval_ms, em_gain;
+    int trigger;
+    double qe, read_noise_e, cic, e_per_adu, bias_adu;
+    int specimen;
+    double flat_rate;
+    double voxel_lateral_um, voxel_axial_um;
+    int64_t ring, seed;
+    int64_t drop_every;
+    double slow_ms;
+};
+
+static const char *const trigger_choices[] = {"internal", "software", NULL};
+static const char *const specimen_choices[] = {"embryo", "flat", "dark", NULL};
+
+#define O(f) offsetof(struct camera_opts, f)
+static const struct fesla_option_spec camera_spec[] = {
+    SIM_COMMON_OPTIONS(struct camera_opts),
+    {"width", FESLA_OPT_INT, O(width), "512", 8, 8192, NULL, "sensor width, pixels"},
+    {"height", FESLA_OPT_INT, O(height), "512", 8, 8192, NULL, "sensor height, pixels"},
+    {"pixel_um", FESLA_OPT_DOUBLE, O(pixel_um), "0.267", 0.01, 100, NULL,
+     "pixel size in the sample plane (16 um pixels behind a 60x objective)"},
+    {"readout_s", FESLA_OPT_DOUBLE, O(readout_s), "0.032", 0, 10, NULL,
+     "full-frame readout time; a ROI reads out in proportion to its rows"},
+    {"max_em_gain", FESLA_OPT_DOUBLE, O(max_em_gain), "1200", 1, 1e5, NULL, "highest EM gain"},
+    {"exposure_ms", FESLA_OPT_DOUBLE, O(exposure_ms), "50", 0.1, 1e5, NULL, "default exposure"},
+    {"interval_ms", FESLA_OPT_DOUBLE, O(interval_ms), "100", 0.1, 1e6, NULL, "default frame period"},
+    {"em_gain", FESLA_OPT_DOUBLE, O(em_gain), "300", 1, 1e5, NULL, "default EM gain (1: off)"},
+    {"trigger", FESLA_OPT_ENUM, O(trigger), "internal", 0, 0, trigger_choices, "default trigger"},
+    {"qe", FESLA_OPT_DOUBLE, O(qe), "0.9", 0.01, 1, NULL, "quantum efficiency"},
+    {"read_noise_e", FESLA_OPT_DOUBLE, O(read_noise_e), "40", 0, 1e4, NULL,
+     "read noise at the output amplifier, electrons rms"},
+    {"cic", FESLA_OPT_DOUBLE, O(cic), "0.005", 0, 10, NULL,
+     "clock-induced charge, electrons per pixel per frame"},
+    {"e_per_adu", FESLA_OPT_DOUBLE, O(e_per_adu), "12", 0.01, 1e5, NULL, "conversion gain"},
+    {"bias_adu", FESLA_OPT_DOUBLE, O(bias_adu), "100", 0, 60000, NULL, "offset"},
+    {"specimen", FESLA_OPT_ENUM, O(specimen), "embryo", 0, 0, specimen_choices,
+     "what is under the objective: the synthetic embryo, a flat field, or darkness"},
+    {"flat_rate", FESLA_OPT_DOUBLE, O(flat_rate), "200", 0, 1e8, NULL,
+     "photons per pixel per second of the flat field"},
+    {"voxel_lateral_um", FESLA_OPT_DOUBLE, O(voxel_lateral_um), "0.5", 0.01, 100, NULL,
+     "ablation voxel, full lateral diameter"},
+    {"voxel_axial_um", FESLA_OPT_DOUBLE, O(voxel_axial_um), "1.5", 0.01, 100, NULL,
+     "ablation voxel, full axial diameter"},
+    {"ring", FESLA_OPT_INT, O(ring), "8", 2, 4096, NULL, "frames buffered for the host"},
+    {"seed", FESLA_OPT_INT, O(seed), "1", 0, 1e18, NULL, "noise seed"},
+    {"fault_drop_every", FESLA_OPT_INT, O(drop_every), "0", 0, 1e9, NULL,
+     "fault: drop every N-th frame (0: never)"},
+    {"fault_slow_ms", FESLA_OPT_DOUBLE, O(slow_ms), "0", 0, 1e5, NULL,
+     "fault: deliver every frame this much late"},
+    {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
+};
+#undef O
+
+struct slot {
+    uint16_t *px;
+    struct fesla_frame meta;
+};
+
+struct sim_camera {
+    struct fesla_camera base;
+    struct sim_dev d;
+    struct camera_opts o;
+    struct fesla_camera_settings set;
+    struct specimen *spec;
+    struct emccd em;
+    double em_lambda_max;
+    uint64_t rng;
+    float *lam;
+    size_t seen_abl;
+    /* acquisition, guarded by mu */
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    pthread_t thread;
+    bool thread_up, acquiring, stop;
+    int64_t target, k;
+    int64_t t_acq;
+    int triggers;
+    struct slot *ring;
+    int nring, head, count;
+    bool overrun;
+    uint64_t last_index;
+    bool read_any;
+};
+
+#define CM(c) ((struct sim_camera *)(c))
+
+static int64_t now_ns(void) { return world_now_ns(); }
+
+static void sleep_until(int64_t t)
+{
+    struct timespec ts = {t / 1000000000, t % 1000000000};
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR)
+        ;
+}
+
+static int out_w(const struct fesla_camera_settings *s) { return s->roi[2] / s->binning; }
+static int out_h(const struct fesla_camera_settings *s) { return s->roi[3] / s->binning; }
+
+/* Render and add noise for an exposure starting at t_s. Called without mu held. */
+static void expose(struct sim_camera *c, int64_t t_s, uint16_t *px, struct fesla_frame *meta)
+{
+    struct sim_world *w = c->d.w;
+    const struct fesla_camera_settings *s = &c->set;
+    int64_t mid = t_s + (int64_t)(s->exposure_s * 0.5e9);
+    double stage[3], origin[3];
+    pthread_mutex_lock(&w->mu);
+    world_position_at(w, mid, stage);
+    memcpy(origin, w->specimen_origin_stage, sizeof origin);
+    size_t n = w->nabl - c->seen_abl;
+    double(*q)[3] = n ? malloc(n * sizeof *q) : NULL;
+    if (q) {
+        for (size_t i = 0; i < n; i++)
+            memcpy(q[i], w->abl[c->seen_abl + i].q, sizeof q[i]);
+        c->seen_abl = w->nabl;
+    }
+    pthread_mutex_unlock(&w->mu);
+    if (q) {
+        specimen_ablate(c->spec, (const double(*)[3])q, n, c->o.voxel_lateral_um, c->o.voxel_axial_um);
+        free(q);
+    }
+    /* the focus is fixed in the microscope; the stage carries the specimen under it */
+    double pix = c->o.pixel_um, bp = pix * s->binning;
+    double fx = origin[0] - stage[0], fy = origin[1] - stage[1], fz = origin[2] - stage[2];
+    double x0 = fx + (s->roi[0] - c->o.width / 2.0) * pix;
+    double y0 = fy + (s->roi[1] - c->o.height / 2.0) * pix;
+    int W = out_w(s), H = out_h(s);
+    specimen_render(c->spec, x0, y0, bp, W, H, fz, c->lam);
+    /* photons/s per binned pixel -> expected electrons, CIC per sensor pixel */
+    float k = (float)(s->exposure_s * c->o.qe), cic = (float)(c->o.cic * s->binning * s->binning);
+    for (size_t i = 0; i < (size_t)W * H; i++)
+        c->lam[i] = c->lam[i] * k + cic;
+    emccd_apply(&c->em, c->lam, px, (size_t)W * H, &c->rng);
+    meta->width = W;
+    meta->height = H;
+    meta->t_start_ns = t_s;
+    meta->t_camera_s = (t_s - c->t_acq) * 1e-9;
+    meta->exposure_s = s->exposure_s;
+    memcpy(meta->stage_um, stage, sizeof stage);
+}
+
+static void *camera_thread(void *arg)
+{
+    struct sim_camera *c = arg;
+    pthread_mutex_lock(&c->mu);
+    while (!c->stop) {
+        if (!c->acquiring) {
+            pthread_cond_wait(&c->cv, &c->mu);
+            continue;
+        }
+        int64_t t_s;
+        if (c->set.trigger == FESLA_TRIGGER_SOFTWARE) {
+            if (!c->triggers) {
+                pthread_cond_wait(&c->cv, &c->mu);
+                continue;
+            }
+            c->triggers--;
+            t_s = now_ns();
+        } else {
+            t_s = c->t_acq + (int64_t)llround(c->k * c->set.interval_s * 1e9);
+        }
+        double readout = c->o.readout_s * c->set.roi[3] / c->o.height;
+        int64_t ready = t_s + (int64_t)((c->set.exposure_s + readout) * 1e9);
+        int64_t k = c->k;
+        pthread_mutex_unlock(&c->mu);
+        sleep_until(ready);
+        struct slot tmp;
+        tmp.px = malloc((size_t)out_w(&c->set) * out_h(&c->set) * sizeof *tmp.px);
+        if (tmp.px)
+            expose(c, t_s, tmp.px, &tmp.meta);
+        if (c->o.slow_ms > 0)
+            sleep_until(now_ns() + (int64_t)(c->o.slow_ms * 1e6));
+        pthread_mutex_lock(&c->mu);
+        if (!c->acquiring || c->stop) {
+            free(tmp.px);
+            continue;
+        }
+        tmp.meta.index = (uint64_t)k;
+        bool drop = !tmp.px || (c->o.drop_every > 0 && (k + 1) % c->o.drop_every == 0);
+        if (!drop) {
+            if (c->count == c->nring) { /* the host is behind: lose the oldest */
+                free(c->ring[c->head].px);
+                c->head = (c->head + 1) % c->nring;
+                c->count--;
+                c->overrun = true;
+            }
+            c->ring[(c->head + c->count) % c->nring] = tmp;
+            c->count++;
+        } else {
+            free(tmp.px);
+        }
+        c->k++;
+        if (c->target > 0 && c->k >= c->target)
+            c->acquiring = false;
+        pthread_cond_broadcast(&c->cv);
+    }
+    pthread_mutex_unlock(&c->mu);
+    return NULL;
+}
+
+static void drain(struct sim_camera *c)
+{
+    for (int i = 0; i < c->count; i++)
+        free(c->ring[(c->head + i) % c->nring].px);
+    c->count = 0;
+    c->head = 0;
+}
+
+static void camera_safe(struct fesla_camera *cam)
+{
+    struct sim_camera *c = CM(cam);
+    pthread_mutex_lock(&c->mu);
+    c->acquiring = false;
+    pthread_cond_broadcast(&c->cv);
+    pthread_mutex_unlock(&c->mu);
+}
+
+static void camera_destroy(struct fesla_camera *cam)
+{
+    struct sim_camera *c = CM(cam);
+    pthread_mutex_lock(&c->mu);
+    c->stop = true;
+    c->acquiring = false;
+    pthread_cond_broadcast(&c->cv);
+    pthread_mutex_unlock(&c->mu);
+    if (c->thread_up)
+        pthread_join(c->thread, NULL);
+    drain(c);
+    free(c->ring);
+    free(c->lam);
+    specimen_free(c->spec);
+    emccd_free(&c->em);
+    pthread_mutex_destroy(&c->mu);
+    pthread_cond_destroy(&c->cv);
+    sim_dev_fini(&c->d);
+    free(c);
+}
+
+static int camera_info(struct fesla_camera *cam, struct fesla_camera_info *o, struct fesla_derr *err)
+{
+    struct sim_camera *c = CM(cam);
+    int rc = sim_check(&c->d, err);
+    if (rc)
+        return rc;
+    o->sensor_width = (int)c->o.width;
+    o->sensor_height = (int)c->o.height;
+    o->pixel_um = c->o.pixel_um;
+    o->min_exposure_s = 1e-4;
+    o->readout_s = c->o.readout_s;
+    o->max_em_gain = c->o.max_em_gain;
+    return FESLA_OK;
+}
+
+static int check_settings(struct sim_camera *c, const struct fesla_camera_settings *s,
+                          struct fesla_derr *err)
+{
+    const char *n = c->d.name;
+    if (!(s->exposure_s >= 1e-4 && s->exposure_s <= 100))
+        return fesla_fail(err, FESLA_E_INVALID, "%s: exposure_s: must be in [1e-4, 100] (got %g)", n,
+                          s->exposure_s);
+    if (s->binning != 1 && s->binning != 2 && s->binning != 4 && s->binning != 8)
+        return fesla_fail(err, FESLA_E_INVALID, "%s: binning: must be 1, 2, 4 or 8 (got %d)", n,
+                          s->binning);
+    if (s->roi[0] < 0 || s->roi[1] < 0 || s->roi[2] < s->binning || s->roi[3] < s->binning ||
+        s->roi[0] + s->roi[2] > c->o.width || s->roi[1] + s->roi[3] > c->o.height)
+        return fesla_fail(err, FESLA_E_INVALID, "%s: roi: [%d, %d, %d, %d] is not inside the %lldx%lld sensor",
+                          n, s->roi[0], s->roi[1], s->roi[2], s->roi[3], (long long)c->o.width,
+                          (long long)c->o.height);
+    if (s->roi[2] % s->binning || s->roi[3] % s->binning)
+        return fesla_fail(err, FESLA_E_INVALID, "%s: roi: %dx%d is not a multiple of binning %d", n,
+                          s->roi[2], s->roi[3], s->binning);
+    if (!(s->em_gain >= 1 && s->em_gain <= c->o.max_em_gain))
+        return fesla_fail(err, FESLA_E_INVALID, "%s: em_gain: must be in [1, %g] (got %g)", n,
+                          c->o.max_em_gain, s->em_gain);
+    if (s->trigger != FESLA_TRIGGER_INTERNAL && s->trigger != FESLA_TRIGGER_SOFTWARE)
+        return fesla_fail(err, FESLA_E_INVALID, "%s: trigger: must be internal or software (got %d)",
+                          n, s->trigger);
+    double readout = c->o.readout_s * s->roi[3] / c->o.height;
+    double min_interval = fmax(s->exposure_s, readout);
+    if (s->trigger == FESLA_TRIGGER_INTERNAL && !(s->interval_s >= min_interval * 0.999999))
+        return fesla_fail(err, FESLA_E_INVALID,
+                          "%s: interval_s: must be at least the exposure and the readout, %g s (got %g)",
+                          n, min_interval, s->interval_s);
+    return FESLA_OK;
+}
+
+static int apply_settings(struct sim_camera *c, const struct fesla_camera_settings *s,
+                          struct fesla_derr *err)
+{
+    double lmax = specimen_max_rate(c->spec, c->o.pixel_um * s->binning) * s->exposure_s * c->o.qe *
+                      1.5 + 20;
+    if (!c->em.table || c->em.p.em_gain != s->em_gain || lmax > c->em_lambda_max) {
+        struct emccd_params p = {s->em_gain, c->o.read_noise_e, c->o.e_per_adu, c->o.bias_adu,
+                                 (uint64_t)c->o.seed};
+        if (emccd_build(&c->em, &p, lmax))
+            return fesla_fail(err, FESLA_E_NOMEM, "%s: out of memory for noise tables", c->d.name);
+        c->em_lambda_max = lmax;
+    }
+    float *lam = realloc(c->lam, (size_t)out_w(s) * out_h(s) * sizeof *lam);
+    if (!lam)
+        return fesla_fail(err, FESLA_E_NOMEM, "%s: out of memory", c->d.name);
+    c->lam = lam;
+    c->set = *s;
+    return FESLA_OK;
+}
+
+static int camera_configure(struct fesla_camera *cam, const struct fesla_camera_settings *s,
+                            struct fesla_derr *err)
+{
+    struct sim_camera *c = CM(cam);
+    int rc = sim_check(&c->d, err);
+    if (rc)
+        return rc;
+    if ((rc = check_settings(c, s, err)))
+        return rc;
+    pthread_mutex_lock(&c->mu);
+    bool busy = c->acquiring;
+    pthread_mutex_unlock(&c->mu);
+    if (busy)
+        return fesla_fail(err, FESLA_E_BUSY, "%s: configure: acquiring; stop first", c->d.name);
+    return apply_settings(c, s, err);
+}
+
+static int camera_start(struct fesla_camera *cam, int64_t frames, struct fesla_derr *err)
+{
+    struct sim_camera *c = CM(cam);
+    int rc = sim_check(&c->d, err);
+    if (rc)
+        return rc;
+    if (frames < 0)
+        return fesla_fail(err, FESLA_E_INVALID, "%s: start: frames must be >= 0 (got %lld)",
+                          c->d.name, (long long)frames);
+    pthread_mutex_lock(&c->mu);
+    if (c->acquiring) {
+        pthread_mutex_unlock(&c->mu);
+        return fesla_fail(err, FESLA_E_BUSY, "%s: start: already acquiring", c->d.name);
+    }
+    drain(c);
+    c->target = frames;
+    c->k = 0;
+    c->triggers = 0;
+    c->overrun = false;
+    c->read_any = false;
+    c->t_acq = now_ns();
+    c->acquiring = true;
+    pthread_cond_broadcast(&c->cv);
+    pthread_mutex_unlock(&c->mu);
+    return FESLA_OK;
+}
+
+static int camera_stop(struct fesla_camera *cam, struct fesla_derr *err)
+{
+    struct sim_camera *c = CM(cam);
+    int rc = sim_check(&c->d, err);
+    camera_safe(cam);
+    return rc;
+}
+
+static int camera_trigger(struct fesla_camera *cam, struct fesla_derr *err)
+{
+    struct sim_camera *c = CM(cam);
+    int rc = sim_check(&c->d, err);
+    if (rc)
+        return rc;
+    pthread_mutex_lock(&c->mu);
+    if (!c->acquiring || c->set.trigger != FESLA_TRIGGER_SOFTWARE)
+        rc = fesla_fail(err, FESLA_E_STATE, "%s: trigger: not acquiring with a software trigger",
+                        c->d.name);
+    else
+        c->triggers++;
+    pthread_cond_broadcast(&c->cv);
+    pthread_mutex_unlock(&c->mu);
+    return rc;
+}
+
+static int camera_read_frame(struct fesla_camera *cam, struct fesla_frame *f, int timeout_ms,
+                             struct fesla_derr *err)
+{
+    struct sim_camera *c = CM(cam);
+    int rc = sim_check(&c->d, err);
+    if (rc)
+        return rc;
+    int64_t until = now_ns() + (int64_t)timeout_ms * 1000000;
+    struct timespec ts = {until / 1000000000, until % 1000000000};
+    pthread_mutex_lock(&c->mu);
+    while (c->count == 0 && (c->acquiring || c->triggers) && now_ns() < until)
+        pthread_cond_timedwait(&c->cv, &c->mu, &ts);
+    if (c->count == 0) {
+        bool acq = c->acquiring;
+        pthread_mutex_unlock(&c->mu);
+        return acq ? fesla_fail(err, FESLA_E_TIMEOUT, "%s: no frame within %d ms", c->d.name, timeout_ms)
+                   : fesla_fail(err, FESLA_E_STATE, "%s: not acquiring", c->d.name);
+    }
+    struct slot *s = &c->ring[c->head];
+    size_t n = (size_t)s->meta.width * s->meta.height;
+    if (f->capacity < n) {
+        pthread_mutex_unlock(&c->mu);
+        return fesla_fail(err, FESLA_E_INVALID, "%s: read_frame: buffer holds %zu pixels, frame has %zu",
+                          c->d.name, f->capacity, n);
+    }
+    uint16_t *px = f->pixels;
+    size_t cap = f->capacity;
+    *f = s->meta;
+    f->pixels = px;
+    f->capacity = cap;
+    memcpy(px, s->px, n * sizeof *px);
+    free(s->px);
+    c->head = (c->head + 1) % c->nring;
+    c->count--;
+    bool gap = c->overrun || (c->read_any ? f->index != c->last_index + 1 : f->index != 0);
+    c->overrun = false;
+    uint64_t prev = c->last_index;
+    bool first = !c->read_any;
+    c->last_index = f->index;
+    c->read_any = true;
+    pthread_mutex_unlock(&c->mu);
+    if (gap)
+        return fesla_fail(err, FESLA_E_OVERRUN, "%s: frames dropped before frame %llu (after %s%llu)",
+                          c->d.name, (unsigned long long)f->index, first ? "start, " : "",
+                          first ? 0ull : (unsigned long long)prev);
+    return FESLA_OK;
+}
+
+static const struct fesla_camera_ops camera_ops = {
+    .version = FESLA_CAMERA_OPS_VERSION,
+    .destroy = camera_destroy,
+    .safe = camera_safe,
+    .info = camera_info,
+    .configure = camera_configure,
+    .start = camera_start,
+    .stop = camera_stop,
+    .trigger = camera_trigger,
+    .read_frame = camera_read_frame,
+};
+
+static int camera_create(const struct fesla_host *host, const char *name,
+                         const struct fesla_options *opts, void **out, struct fesla_derr *err)
+{
+    (void)host;
+    struct sim_camera *c = calloc(1, sizeof *c);
+    if (!c)
+        return fesla_fail(err, FESLA_E_NOMEM, "%s: out of memory", name);
+    int rc = fesla_options_parse(camera_spec, opts, &c->o, name, err);
+    if (rc) {
+        free(c);
+        return rc;
+    }
+    if ((rc = sim_dev_init(&c->d, name, &c->o.c, err))) {
+        free(c);
+        return rc;
+    }
+    c->base.ops = &camera_ops;
+    pthread_mutex_init(&c->mu, NULL);
+    pthread_condattr_t ca;
+    pthread_condattr_init(&ca);
+    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
+    pthread_cond_init(&c->cv, &ca);
+    pthread_condattr_destroy(&ca);
+    c->rng = (uint64_t)c->o.seed * 0x9e3779b97f4a7c15ull + 1;
+    c->nring = (int)c->o.ring;
+    c->ring = calloc(c->nring, sizeof *c->ring);
+    c->spec = specimen_new(c->o.specimen, c->o.flat_rate / (c->o.pixel_um * c->o.pixel_um),
+                           (uint64_t)c->o.seed);
+    struct fesla_camera_settings s = {c->o.exposure_ms * 1e-3, c->o.interval_ms * 1e-3,
+                                      {0, 0, (int)c->o.width, (int)c->o.height}, 1, c->o.em_gain,
+                                      c->o.trigger};
+    if (!c->ring || !c->spec || (rc = check_settings(c, &s, err)) || (rc = apply_settings(c, &s, err)) ||
+        pthread_create(&c->thread, NULL, camera_thread, c)) {
+        if (!rc)
+            rc = fesla_fail(err, FESLA_E_NOMEM, "%s: cannot set up the camera", name);
+        free(c->ring), free(c->lam), specimen_free(c->spec), emccd_free(&c->em);
+        sim_dev_fini(&c->d);
+        free(c);
+        return rc;
+    }
+    c->thread_up = true;
+    *out = c;
+    return FESLA_OK;
+}
+
+const struct fesla_factory sim_camera_factory = {
+    .version = FESLA_FACTORY_VERSION,
+    .kind = FESLA_KIND_CAMERA,
+    .description = "512x512 EM-CCD imaging a synthetic embryo, with EM-CCD noise",
+    .options = camera_spec,
+    .create = camera_create,
+};

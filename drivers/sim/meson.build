@@ -1,0 +1,9 @@
+# The sim module: every device kind, sharing one simulated instrument.
+sim_module = shared_module('fesla-sim',
+  'sim.c', 'world.c', 'stage.c', 'shutter.c', 'gate.c', 'camera.c', 'specimen.c', 'emccd.c',
+  name_prefix: '',
+  include_directories: driver_inc,
+  dependencies: [driver_util_dep, patterns_dep, dependency('threads')],
+  gnu_symbol_visibility: 'hidden',
+  install: true,
+  install_dir: plugin_dir)

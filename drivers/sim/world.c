@@ -1,0 +1,379 @@
+/* world.c — the physics thread of the simulated instrument.
+ *
+ * Every servo tick (50 us at 20 kHz) the world: takes the stage command (the running wave's
+ * sample, else the held setpoint), applies it through the model's input delay and exact ZOH
+ * dynamics, drives the wave's trigger lines into the shutter and gate inputs, places each laser
+ * pulse of the fixed rep-rate grid that falls in the tick (passed if the picker was enabled a
+ * delay earlier, delivered if the shutter was open, landing at the stage's true position at
+ * that instant), records the data-recorder trace, and checks the following error. Ticks are
+ * computed in batches: the thread sleeps to absolute times 1 ms apart and catches up to the
+ * present, so simulated time is exactly t0 + n dt on CLOCK_MONOTONIC whatever the scheduler
+ * does, and a late batch only delays when results become visible.
+ */
+#include "world.h"
+
+#include "fesla-driver-util.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static pthread_mutex_t registry_mu = PTHREAD_MUTEX_INITIALIZER;
+static struct sim_world *registry;
+
+int64_t world_now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+uint64_t sim_rand(uint64_t *s)
+{
+    /* splitmix64: fast, good enough for sensor noise */
+    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+double sim_gauss(uint64_t *s)
+{
+    double u1 = ((sim_rand(s) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+    double u2 = (sim_rand(s) >> 11) * (1.0 / 9007199254740992.0);
+    return sqrt(-2 * log(u1)) * cos(2 * M_PI * u2);
+}
+
+void switch_push(struct sim_switch *s, int64_t t_ns, int on)
+{
+    int i = (s->head + s->n) % SIM_EVENTS;
+    if (s->n == SIM_EVENTS)
+        s->head = (s->head + 1) % SIM_EVENTS;
+    else
+        s->n++;
+    s->ev[i] = (struct sim_event){t_ns, on};
+}
+
+bool switch_on_at(const struct sim_switch *s, int64_t t)
+{
+    /* the latest transition that has taken effect by t decides */
+    int64_t best = INT64_MIN;
+    int state = 0;
+    for (int k = 0; k < s->n; k++) {
+        const struct sim_event *e = &s->ev[(s->head + k) % SIM_EVENTS];
+        int64_t eff = e->t_ns + (int64_t)((e->on ? s->on_delay_s : s->off_delay_s) * 1e9);
+        if (eff <= t && eff >= best) {
+            best = eff;
+            state = e->on;
+        }
+    }
+    if (s->lease_end_ns) {
+        int64_t eff = s->lease_end_ns + (int64_t)(s->off_delay_s * 1e9);
+        if (eff <= t && eff >= best)
+            state = 0;
+    }
+    return state;
+}
+
+int64_t world_stamp(struct sim_world *w)
+{
+    int64_t now = world_now_ns(), done = w->t0_ns + w->tick * w->dt_ns;
+    return now > done ? now : done;
+}
+
+void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3])
+{
+    int64_t n = (t_ns - w->t0_ns) / w->dt_ns;
+    if (n >= w->tick)
+        n = w->tick - 1;
+    if (n < 0 || n < w->tick - SIM_HISTORY + 1) {
+        for (int k = 0; k < 3; k++)
+            out[k] = n < 0 ? w->hist[0][k] : w->x[k][0];
+        return;
+    }
+    for (int k = 0; k < 3; k++)
+        out[k] = w->hist[n % SIM_HISTORY][k];
+}
+
+static void log_pulse(struct sim_world *w, int64_t t, const double pos[3], int delivered)
+{
+    if (w->plog_count == w->plog_cap) {
+        w->plog_head = (w->plog_head + 1) % w->plog_cap;
+        w->plog_count--;
+        w->plog_overrun = true;
+    }
+    struct fesla_pulse *p = &w->plog[(w->plog_head + w->plog_count) % w->plog_cap];
+    p->t_ns = t;
+    memcpy(p->pos_um, pos, sizeof p->pos_um);
+    p->delivered = delivered;
+    w->plog_count++;
+}
+
+static void ablate(struct sim_world *w, const double stage[3])
+{
+    if (w->nabl == w->abl_cap) {
+        size_t cap = w->abl_cap ? 2 * w->abl_cap : 4096;
+        struct sim_ablation *a = realloc(w->abl, cap * sizeof *a);
+        if (!a)
+            return; /* the pulse happened; only its picture is lost */
+        w->abl = a;
+        w->abl_cap = cap;
+    }
+    /* the stage moves the specimen: the focus sits at origin_stage - stage in its frame */
+    for (int k = 0; k < 3; k++)
+        w->abl[w->nabl].q[k] = w->specimen_origin_stage[k] - stage[k];
+    w->nabl++;
+}
+
+/* Pulses whose time falls in tick n, with the input uin held over the tick. */
+static void pulses(struct sim_world *w, int64_t n, const double uin[3])
+{
+    int64_t tn = w->t0_ns + n * w->dt_ns, tend = tn + w->dt_ns;
+    double period = 1e9 / w->rep_hz;
+    for (;;) {
+        int64_t t = w->grid_anchor_ns + (int64_t)llround(w->next_pulse * period);
+        if (t >= tend)
+            break;
+        w->next_pulse++;
+        if (t < tn)
+            continue;
+        /* the switch applies the picker's delay: an enable at t_e counts from t_e + delay */
+        if (!switch_on_at(&w->gate, t))
+            continue;
+        w->passed++;
+        bool open = w->has_shutter ? switch_on_at(&w->shutter, t) : true;
+        if (w->shutter_stuck == 1)
+            open = true;
+        if (w->shutter_stuck == 2)
+            open = false;
+        double pos[3] = {0, 0, 0};
+        if (w->has_stage) {
+            fesla_dynamics sub;
+            fesla_dynamics_init(&sub, &w->model, (t - tn) * 1e-9);
+            double x[3][2];
+            memcpy(x, w->x, sizeof x);
+            if (t > tn)
+                fesla_dynamics_step(&sub, x, uin);
+            for (int k = 0; k < 3; k++)
+                pos[k] = x[k][0] + w->disturbance[k];
+        }
+        if (open) {
+            w->delivered++;
+            if (w->has_stage)
+                ablate(w, pos);
+        }
+        log_pulse(w, t, pos, open);
+    }
+}
+
+static void fail_wave(struct sim_world *w, int code, const char *msg)
+{
+    w->wstate = WAVE_FAILED;
+    w->werror = code;
+    w->fault = code;
+    snprintf(w->wmsg, sizeof w->wmsg, "%s", msg);
+    /* stop where the stage is; lines low */
+    for (int k = 0; k < 3; k++)
+        w->setpoint[k] = w->x[k][0];
+    w->lines = 0;
+}
+
+static void tick(struct sim_world *w)
+{
+    int64_t n = w->tick, tn = w->t0_ns + n * w->dt_ns;
+    double cmd[3];
+    uint8_t lines = 0;
+    if (w->wstate == WAVE_ARMED && n >= w->wstart_tick) {
+        w->wstate = WAVE_RUNNING;
+        w->ntrace = 0;
+        if (w->sync_to_wave) { /* the picker's divider is synchronised to the wave start */
+            w->grid_anchor_ns = tn;
+            w->next_pulse = 0;
+        }
+    }
+    int64_t i = -1;
+    if (w->wstate == WAVE_RUNNING) {
+        i = n - w->wstart_tick;
+        if ((size_t)i < w->wn) {
+            memcpy(cmd, w->wpos[i], sizeof cmd);
+            lines = w->wlines ? w->wlines[i] : 0;
+            memcpy(w->setpoint, cmd, sizeof cmd);
+        } else {
+            w->wstate = WAVE_DONE;
+            i = -1;
+            memcpy(cmd, w->setpoint, sizeof cmd);
+        }
+    } else {
+        memcpy(cmd, w->setpoint, sizeof cmd);
+    }
+    /* trigger lines into the shutter and the picker */
+    uint8_t changed = lines ^ w->lines;
+    if (changed & FESLA_LINE_SHUTTER && w->shutter_external)
+        switch_push(&w->shutter, tn, !!(lines & FESLA_LINE_SHUTTER));
+    if (changed & FESLA_LINE_GATE && w->gate_external)
+        switch_push(&w->gate, tn, !!(lines & FESLA_LINE_GATE));
+    w->lines = lines;
+
+    memcpy(w->uhist[n % SIM_DELAY_RING], cmd, sizeof cmd);
+    int64_t j = n - w->model.delay_samples;
+    const double *uin = w->uhist[(j < 0 ? 0 : j) % SIM_DELAY_RING];
+    if (j < 0)
+        uin = w->uhist[0];
+
+    if (w->has_gate)
+        pulses(w, n, uin);
+
+    double meas[3];
+    for (int k = 0; k < 3; k++)
+        meas[k] = w->x[k][0] + w->disturbance[k] + (w->noise_um > 0 ? w->noise_um * sim_gauss(&w->rng) : 0);
+    memcpy(w->measured, meas, sizeof meas);
+    if (i >= 0) {
+        if (w->ntrace < w->trace_cap) {
+            struct fesla_trace_sample *s = &w->trace[w->ntrace++];
+            s->n = i;
+            memcpy(s->cmd_um, cmd, sizeof s->cmd_um);
+            memcpy(s->act_um, meas, sizeof s->act_um);
+            s->lines = lines;
+        }
+        if (w->fault_following_at_s > 0 && w->disturbance[0] == 0 &&
+            i * w->dt_ns * 1e-9 >= w->fault_following_at_s)
+            w->disturbance[0] = w->fault_following_um; /* the injected push */
+        for (int k = 0; k < 3; k++) {
+            double fe = w->setpoint[k] - meas[k];
+            if (fabs(fe) > w->following_limit_um) {
+                char msg[200];
+                snprintf(msg, sizeof msg,
+                         "following error %.3g um on axis %c at wave sample %lld (limit %g um)",
+                         fe, "xyz"[k], (long long)i, w->following_limit_um);
+                fail_wave(w, FESLA_E_FOLLOWING, msg);
+                break;
+            }
+        }
+    }
+    if (w->has_stage) {
+        fesla_dynamics_step(&w->dyn, w->x, uin);
+        for (int k = 0; k < 3; k++)
+            w->hist[n % SIM_HISTORY][k] = w->x[k][0] + w->disturbance[k];
+    }
+    w->tick++;
+}
+
+static void *physics(void *arg)
+{
+    struct sim_world *w = arg;
+    int64_t batch = 1000000; /* 1 ms */
+    int64_t next = w->t0_ns;
+    pthread_mutex_lock(&w->mu);
+    while (!w->stop) {
+        int64_t now = world_now_ns();
+        while (w->t0_ns + (w->tick + 1) * w->dt_ns <= now)
+            tick(w);
+        pthread_cond_broadcast(&w->cv);
+        pthread_mutex_unlock(&w->mu);
+        next += batch;
+        if (next < now - 100 * batch) /* fell far behind (suspended): do not spin */
+            next = now;
+        struct timespec ts = {next / 1000000000, next % 1000000000};
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR)
+            ;
+        pthread_mutex_lock(&w->mu);
+    }
+    pthread_mutex_unlock(&w->mu);
+    return NULL;
+}
+
+struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
+{
+    pthread_mutex_lock(&registry_mu);
+    struct sim_world *w = registry;
+    while (w && strcmp(w->name, name))
+        w = w->next;
+    if (w) {
+        w->refs++;
+        pthread_mutex_unlock(&registry_mu);
+        return w;
+    }
+    w = calloc(1, sizeof *w);
+    if (w) {
+        w->hist = calloc(SIM_HISTORY, sizeof *w->hist);
+        w->plog_cap = 65536;
+        w->plog = calloc(w->plog_cap, sizeof *w->plog);
+    }
+    if (!w || !w->hist || !w->plog) {
+        if (w)
+            free(w->hist), free(w->plog);
+        free(w);
+        pthread_mutex_unlock(&registry_mu);
+        fesla_fail(err, FESLA_E_NOMEM, "sim: out of memory for world %s", name);
+        return NULL;
+    }
+    snprintf(w->name, sizeof w->name, "%s", name);
+    w->refs = 1;
+    pthread_mutex_init(&w->mu, NULL);
+    pthread_condattr_t ca;
+    pthread_condattr_init(&ca);
+    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
+    pthread_cond_init(&w->cv, &ca);
+    pthread_condattr_destroy(&ca);
+    fesla_model_p545(&w->model);
+    w->rate_hz = 20000;
+    w->dt_ns = 50000;
+    w->rep_hz = 16000;
+    w->sync_to_wave = true;
+    w->gate.on_delay_s = w->gate.off_delay_s = 5e-6;
+    w->shutter.on_delay_s = w->shutter.off_delay_s = 1.5e-3;
+    w->following_limit_um = 10;
+    w->on_target_um = 0.02;
+    w->rng = 0x5eed5eed ^ (uint64_t)world_now_ns();
+    for (int k = 0; k < 3; k++) {
+        w->min_um[k] = 0, w->max_um[k] = 200;
+        w->setpoint[k] = w->x[k][0] = 100;
+        w->specimen_origin_stage[k] = 100;
+    }
+    for (int i = 0; i < SIM_DELAY_RING; i++)
+        memcpy(w->uhist[i], w->setpoint, sizeof w->setpoint);
+    for (int i = 0; i < SIM_HISTORY; i++)
+        memcpy(w->hist[i], w->setpoint, sizeof w->setpoint);
+    fesla_dynamics_init(&w->dyn, &w->model, 1.0 / w->rate_hz);
+    /* tick 0 on a whole millisecond, so batches and ticks line up */
+    w->t0_ns = world_now_ns() / 1000000 * 1000000;
+    w->grid_anchor_ns = w->t0_ns;
+    if (pthread_create(&w->thread, NULL, physics, w)) {
+        free(w->hist), free(w->plog), free(w);
+        pthread_mutex_unlock(&registry_mu);
+        fesla_fail(err, FESLA_E_INTERNAL, "sim: cannot start the physics thread");
+        return NULL;
+    }
+    w->next = registry;
+    registry = w;
+    pthread_mutex_unlock(&registry_mu);
+    return w;
+}
+
+void world_release(struct sim_world *w)
+{
+    if (!w)
+        return;
+    pthread_mutex_lock(&registry_mu);
+    if (--w->refs > 0) {
+        pthread_mutex_unlock(&registry_mu);
+        return;
+    }
+    struct sim_world **pp = &registry;
+    while (*pp && *pp != w)
+        pp = &(*pp)->next;
+    if (*pp)
+        *pp = w->next;
+    pthread_mutex_unlock(&registry_mu);
+    pthread_mutex_lock(&w->mu);
+    w->stop = true;
+    pthread_mutex_unlock(&w->mu);
+    pthread_join(w->thread, NULL);
+    pthread_mutex_destroy(&w->mu);
+    pthread_cond_destroy(&w->cv);
+    free(w->wpos), free(w->wlines), free(w->trace), free(w->plog), free(w->abl), free(w->hist);
+    free(w);
+}
