@@ -174,6 +174,12 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
     if (cov)
         out->coverage = coverage_value(cov);
     out->nwarnings = plan_warnings(plan, out->warnings, 8);
+    /* a forced shaper or speed can make a plan that the robust gate thins out: say so */
+    if (cov && out->coverage < 0.999 && out->nwarnings < 8)
+        snprintf(out->warnings[out->nwarnings++], sizeof out->warnings[0],
+                 "predicted coverage %.4f is below 0.999: the gate refused pulses that would "
+                 "miss the surface; try another shaper or a lower speed",
+                 out->coverage);
     fesla_plan_rewind(plan);
     free(buf), free(uh), free(gh), free(sh), free(hist), coverage_free(cov);
     return 0;

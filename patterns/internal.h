@@ -101,6 +101,7 @@ struct part {
     double start, span;  /* arc: start angle and span; cylinder: 0 and 2 pi */
     double length;       /* arc height or cylinder length, along a */
     double half_angle;   /* cup opening half-angle */
+    double cos_half, sin_half;
     int nkeep;
     struct keep_out *keep;
 };

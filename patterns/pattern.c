@@ -329,6 +329,8 @@ static int parse_surface(struct ctx *c, const json_t *obj, const char *type, str
                         "must be < 180 (180 removes the whole sphere)");
         p.type = PART_CUP;
         p.half_angle = ha * M_PI / 180.0;
+        p.cos_half = cos(p.half_angle);
+        p.sin_half = sin(p.half_angle);
         v3_normalize(p.a, o);
         /* The spiral needs some frame around the opening; x-orthogonal like an arc's. */
         static const double X[3] = {1, 0, 0}, Y[3] = {0, 1, 0};

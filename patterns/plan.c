@@ -151,9 +151,14 @@ static void design_numbers(fesla_plan *P, fesla_shaper kind)
     D->opt = &P->opt;
     D->fam = &P->fam;
     D->ff = &P->ff;
-    D->vmax = m->v_max_um_s * 0.96;
-    D->amax = m->a_max_um_s2 * 0.96;
-    D->jmax = m->j_max_um_s3 * 0.96;
+    /* Design limits below the stage's: the centred feed-forward inverts no model exactly, so
+     * the modelled motion rings a little on top of the reference, and more without a shaper;
+     * a stage 10 % stiffer than its model then still stays within its limits. */
+    bool shaped = kind != FESLA_SHAPER_NONE;
+    double margin = shaped ? 0.96 : 0.90;
+    D->vmax = m->v_max_um_s * margin;
+    D->amax = m->a_max_um_s2 * margin;
+    D->jmax = m->j_max_um_s3 * margin;
     D->rep_hz = P->opt.rep_rate_hz;
     D->speed = P->opt.speed;
     for (int k = 0; k < 3; k++) {
@@ -164,12 +169,14 @@ static void design_numbers(fesla_plan *P, fesla_shaper kind)
     for (int k = 0; k < 3; k++)
         fmin_hz = fmin(fmin_hz, m->axis[k].f_hz * (1 + m->f_rel_lo));
     double period = 1 / fmin_hz;
-    bool shaped = D->shape.kind != FESLA_SHAPER_NONE;
-    /* Settling before an edge: a shaper cancels ringing within its own span; without one the
-     * family needs about a period for the ringing of a turnaround to die down. */
-    D->t_pre = shaped ? 0.1 * period : 0.6 * period;
+    /* Settling before an edge: a shaper cancels ringing within its own span, so a shaped
+     * profile may reach an edge the moment its reference does; without one the family needs
+     * most of a period for the ringing of a turnaround to die down. Approaches are as short
+     * as the gate allows: the robust gate, not these numbers, keeps pulses accurate, so a
+     * too-short approach costs coverage (which the tests measure), never accuracy. */
+    D->t_pre = shaped ? 0.0 : 0.6 * period;
     D->t_post = 0.02 * period;
-    D->t_approach = shaped ? 0.9 * period : 1.3 * period;
+    D->t_approach = shaped ? 0.3 * period : 1.3 * period;
 }
 
 static void add_window(fesla_plan *P, double t_first, double t_last)
@@ -290,6 +297,45 @@ oom:
     return -1;
 }
 
+/* "auto" plans the pattern both shaped (ZV) and unshaped and keeps the shorter plan, since
+ * which wins depends on the raster (tests/bench/plan): turnarounds on lines and rings excite the
+ * stage and ZV cancels that, while a fast ring has no such events and shaping only delays it.
+ * Cups stay unshaped: their spiral changes its angular rate all the time, the shaper bends it
+ * off the sphere and the gate then thins it out (coverage 0.88 on an oblique cup).
+ * Building a plan is cheap next to streaming it; a shaped plan costs about twice as much to
+ * stream (one reference evaluation per distinct impulse), so ZV must save at least
+ * AUTO_ZV_GAIN of the duration to be kept. */
+#define AUTO_ZV_GAIN 0.02
+
+static fesla_plan *plan_auto(const fesla_pattern *pat, const fesla_model *model,
+                             const fesla_plan_options *o, fesla_error *err)
+{
+    fesla_plan_options oz = *o, on = *o;
+    oz.shaper = FESLA_SHAPER_ZV;
+    on.shaper = FESLA_SHAPER_NONE;
+    bool all_cups = true;
+    for (int i = 0; i < pat->nparts; i++)
+        all_cups &= pat->parts[i].type == PART_CUP;
+    if (all_cups)
+        return fesla_plan_create(pat, model, &on, err);
+    fesla_error ez, en;
+    fesla_plan *z = fesla_plan_create(pat, model, &oz, &ez);
+    fesla_plan *n = fesla_plan_create(pat, model, &on, &en);
+    if (!z && !n) {
+        if (err)
+            *err = ez;
+        return NULL;
+    }
+    if (z && n && (double)z->nsamples < (1 - AUTO_ZV_GAIN) * (double)n->nsamples) {
+        fesla_plan_free(n);
+        return z;
+    }
+    if (!n)
+        return z;
+    fesla_plan_free(z);
+    return n;
+}
+
 fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model,
                               const fesla_plan_options *opt, fesla_error *err)
 {
@@ -304,6 +350,8 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
         fesla_plan_options_default(&o);
     if (check_options(&o, err))
         return NULL;
+    if (o.shaper == FESLA_SHAPER_AUTO)
+        return plan_auto(pat, model, &o, err);
     fesla_plan *P = calloc(1, sizeof *P);
     if (!P) {
         fesla__error(err, "plan", "", "out of memory");
@@ -337,17 +385,7 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
     model_family(&P->model, &P->fam);
     model_feedforward(&P->model, &P->fam, &P->ff);
 
-    fesla_shaper sk = o.shaper;
-    if (sk == FESLA_SHAPER_AUTO) {
-        /* measured (tests/bench/plan): a ZV shaper wins on lines and rings, where turnarounds
-         * are the events that excite the stage; a spiral has none, and shaping would only
-         * delay it and bend its rings */
-        bool all_cups = true;
-        for (int i = 0; i < P->pat->nparts; i++)
-            all_cups &= P->pat->parts[i].type == PART_CUP;
-        sk = all_cups ? FESLA_SHAPER_NONE : FESLA_SHAPER_ZV;
-    }
-    design_numbers(P, sk);
+    design_numbers(P, o.shaper);
     P->nimp = 0;
     for (int a = 0; a < 3; a++)
         for (int i = 0; i < P->D.shape.ax[a].n; i++) {

@@ -44,22 +44,19 @@ static double arc_distance(const struct part *p, const double x[3])
 }
 
 /* Sphere minus the cap within half_angle of the opening: inside the cone the nearest point is
- * on the rim circle. */
+ * on the rim circle. The cone test is sin(beta - half_angle) >= 0 for beta the angle from the
+ * opening, written without the atan2 that used to dominate the planner's profile. */
 static double cup_distance(const struct part *p, const double x[3])
 {
     double q[3];
     v3_sub(q, x, p->c);
-    double r = v3_norm(q);
     double along = v3_dot(q, p->a);
     double perp[3];
     v3_axpy(perp, q, -along, p->a);
     double rp = v3_norm(perp);
-    double beta = atan2(rp, along); /* angle from the opening direction */
-    if (beta >= p->half_angle)
-        return fabs(r - p->radius);
-    double ca = cos(p->half_angle), sa = sin(p->half_angle);
-    /* rim point in the plane of q and a */
-    return sqrt(sqr(along - p->radius * ca) + sqr(rp - p->radius * sa));
+    if (rp * p->cos_half - along * p->sin_half >= 0)
+        return fabs(v3_norm(q) - p->radius);
+    return sqrt(sqr(along - p->radius * p->cos_half) + sqr(rp - p->radius * p->sin_half));
 }
 
 double surface_distance(const struct part *p, const double x[3])
