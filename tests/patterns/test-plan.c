@@ -4,7 +4,7 @@
  * closed at both ends, rewind reproduces it bit for bit), limits on the modelled motion,
  * budgets that refuse absurd plans by name, clipping by the stage range, keep-outs, and the
  * numerical stress cases of the issue: a million-sample plan in bounded memory, radii from 0.5
- * to 90 um, spans from 0.1 to 360 degrees, plans far from the origin.
+ * to 90 um, spans from 0.1 to 360 degrees, plans far from the origin; and what `auto` picks.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -295,6 +295,60 @@ static void test_stage_range_clips(void **st)
     fesla_pattern_free(p);
 }
 
+/* auto is never longer than the better of its two candidates, and names the one it kept */
+static void test_auto_keeps_the_shorter(void **st)
+{
+    (void)st;
+    const char *cases[] = {ARC, "{\"type\":\"arc\",\"radius\":12,\"start_deg\":90,"
+                                "\"span_deg\":180,\"height\":6}"};
+    for (int c = 0; c < 2; c++) {
+        fesla_pattern *p = pat(cases[c]);
+        fesla_plan_options o;
+        fesla_plan_options_default(&o);
+        int64_t n[2];
+        for (int k = 0; k < 2; k++) {
+            o.shaper = k ? FESLA_SHAPER_NONE : FESLA_SHAPER_ZV;
+            fesla_plan *pl = plan_with(p, &o);
+            n[k] = fesla_plan_samples(pl);
+            fesla_plan_free(pl);
+        }
+        o.shaper = FESLA_SHAPER_AUTO;
+        fesla_plan *pl = plan_with(p, &o);
+        int64_t na = fesla_plan_samples(pl);
+        assert_true(na == n[0] || na == n[1]);
+        assert_true(na <= (n[0] < n[1] ? n[0] : n[1]) * 1.03);
+        assert_string_equal(fesla_plan_shaper_name(pl), na == n[0] ? "zv" : "none");
+        fesla_plan_free(pl);
+        fesla_pattern_free(p);
+    }
+}
+
+/* a forced shaper that bends a spiral off its sphere is reported, not hidden */
+static void test_low_coverage_is_warned(void **st)
+{
+    (void)st;
+    fesla_pattern *p = pat("{\"type\":\"cup\",\"radius\":2.5,\"opening\":[-1,0.5,0.3],"
+                           "\"opening_half_angle_deg\":60}");
+    fesla_plan_options o;
+    fesla_plan_options_default(&o);
+    o.shaper = FESLA_SHAPER_ZV;
+    fesla_plan *pl = plan_with(p, &o);
+    fesla_summary s = judge(pl, NULL, 1);
+    assert_true(s.coverage < 0.999);
+    int found = 0;
+    for (int i = 0; i < s.nwarnings; i++)
+        found |= strstr(s.warnings[i], "predicted coverage") != NULL;
+    assert_true(found);
+    fesla_plan_free(pl);
+    o.shaper = FESLA_SHAPER_AUTO;
+    pl = plan_with(p, &o);
+    s = judge(pl, NULL, 1);
+    assert_true(s.coverage >= 0.999);
+    assert_string_equal(fesla_plan_shaper_name(pl), "none");
+    fesla_plan_free(pl);
+    fesla_pattern_free(p);
+}
+
 static void test_model_files(void **st)
 {
     (void)st;
@@ -333,6 +387,8 @@ int main(void)
         cmocka_unit_test(test_keep_out_never_hit),
         cmocka_unit_test(test_stage_range_clips),
         cmocka_unit_test(test_model_files),
+        cmocka_unit_test(test_auto_keeps_the_shorter),
+        cmocka_unit_test(test_low_coverage_is_warned),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
