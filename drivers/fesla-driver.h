@@ -215,8 +215,8 @@ struct fesla_gate;
 struct fesla_gate_status {
     double rep_rate_hz;    /* seed rate / division */
     double delay_s;        /* enable to first passed pulse */
-    int enabled;           /* software enable */
-    int external;          /* enabled by a trigger line */
+    int enabled;           /* software (master) enable */
+    int external;          /* gated by a trigger line while enabled */
     uint64_t passed;       /* pulses the picker let through */
     uint64_t delivered;    /* of those, pulses that reached the sample (shutter open) */
 };
@@ -231,6 +231,9 @@ struct fesla_gate_ops {
     uint32_t version; /* FESLA_GATE_OPS_VERSION */
     void (*destroy)(struct fesla_gate *g);
     void (*safe)(struct fesla_gate *g); /* disable */
+    /* A picker gated by a trigger line (status.external) follows the line only while enabled:
+     * enable(1) connects the line, enable(0) and safe() disconnect it. Otherwise enable
+     * passes pulses directly. */
     int (*enable)(struct fesla_gate *g, int on, struct fesla_derr *err);
     int (*status)(struct fesla_gate *g, struct fesla_gate_status *out, struct fesla_derr *err);
     /* Pulses since the last call (a bounded log; FESLA_E_OVERRUN if some were lost). */

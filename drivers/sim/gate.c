@@ -3,7 +3,8 @@
  * The seed runs at seed_hz; the picker passes every division-th pulse (80 MHz / 5000 =
  * 16 kHz) while enabled, counting from delay_s after the enable. With external = true the
  * enable is the stage's gate trigger line, hardware-timed with the motion (the wave's start
- * resynchronises the divider, so pulses fall at k / rep from the start as DESIGN §4 plans).
+ * resynchronises the divider, so pulses fall at k / rep from the start as DESIGN §4 plans);
+ * enable(0) and safe() disconnect the line, enable(1) connects it again.
  * A passed pulse is delivered if the shutter is open and lands where the stage holds the
  * sample; the log of recent pulses is there for tests and for the daemon's record.
  */
@@ -37,6 +38,7 @@ static const struct fesla_option_spec gate_spec[] = {
 struct sim_gate {
     struct fesla_gate base;
     struct sim_dev d;
+    int line;    /* configured to follow the stage's gate line */
     int enabled;
 };
 
@@ -64,6 +66,9 @@ static void gate_destroy(struct fesla_gate *g)
     free(g);
 }
 
+/* With the line configured, enable is the picker's master switch: 1 hands the picker to the
+ * trigger line (it follows the line from now on), 0 takes it away. Without it, enable gates
+ * the pulses directly. */
 static int gate_enable(struct fesla_gate *g, int on, struct fesla_derr *err)
 {
     struct sim_gate *gt = GT(g);
@@ -72,7 +77,13 @@ static int gate_enable(struct fesla_gate *g, int on, struct fesla_derr *err)
         return rc;
     struct sim_world *w = gt->d.w;
     pthread_mutex_lock(&w->mu);
-    switch_push(&w->gate, world_stamp(w), !!on);
+    int64_t t = world_stamp(w);
+    if (gt->line) {
+        w->gate_external = !!on;
+        switch_push(&w->gate, t, on && (w->lines & FESLA_LINE_GATE));
+    } else {
+        switch_push(&w->gate, t, !!on);
+    }
     gt->enabled = !!on;
     pthread_mutex_unlock(&w->mu);
     return on ? FESLA_OK : sim_check(&gt->d, err);
@@ -90,7 +101,7 @@ static int gate_status(struct fesla_gate *g, struct fesla_gate_status *o, struct
     o->rep_rate_hz = w->rep_hz;
     o->delay_s = w->gate.on_delay_s;
     o->enabled = gt->enabled;
-    o->external = w->gate_external;
+    o->external = gt->line;
     o->passed = w->passed;
     o->delivered = w->delivered;
     pthread_mutex_unlock(&w->mu);
@@ -166,6 +177,8 @@ static int gate_create(const struct fesla_host *host, const char *name,
     w->gate.on_delay_s = w->gate.off_delay_s = o.delay_s;
     w->gate.n = 0;
     w->gate_external = o.external;
+    gt->line = o.external;
+    gt->enabled = o.external;
     w->passed = w->delivered = 0;
     /* the free-running grid continues from now */
     w->grid_anchor_ns = w->t0_ns + w->tick * w->dt_ns;

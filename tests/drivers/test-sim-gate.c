@@ -125,12 +125,57 @@ static void test_hardware_timed_by_wave(void **x)
     st->ops->destroy(st);
 }
 
+/* safe() takes the picker away from the line: a wave then passes nothing until enable(1) */
+static void test_safe_disconnects_the_line(void **x)
+{
+    (void)x;
+    struct fesla_stage *st = DEV(FESLA_KIND_STAGE, "gate-safe", "noise_um=0");
+    struct fesla_gate *g = DEV(FESLA_KIND_GATE, "gate-safe");
+    struct fesla_derr e;
+    size_t N = 400;
+    double(*p)[3] = malloc(N * sizeof *p);
+    uint8_t *l = malloc(N);
+    for (size_t i = 0; i < N; i++) {
+        p[i][0] = p[i][1] = p[i][2] = 100;
+        l[i] = FESLA_LINE_GATE;
+    }
+    struct fesla_wave w = {N, (const double(*)[3])p, l};
+    static struct fesla_pulse pb[4096];
+    struct fesla_gate_status gs;
+    for (int round = 0; round < 3; round++) {
+        if (round == 1)
+            g->ops->safe(g);
+        if (round == 2)
+            assert_int_equal(g->ops->enable(g, 1, &e), FESLA_OK);
+        drain(g, pb, 4096);
+        assert_int_equal(st->ops->load(st, &w, &e), FESLA_OK);
+        assert_int_equal(st->ops->start(st, 0, NULL, &e), FESLA_OK);
+        assert_int_equal(st->ops->wait(st, 2000, &e), FESLA_OK);
+        sleep_ms(2);
+        size_t n = drain(g, pb, 4096);
+        assert_int_equal(g->ops->status(g, &gs, &e), FESLA_OK);
+        assert_int_equal(gs.external, 1);
+        if (round == 1) {
+            assert_int_equal(n, 0);
+            assert_int_equal(gs.enabled, 0);
+        } else {
+            assert_true(n >= 310 && n <= 320); /* 20 ms at 16 kHz */
+            assert_int_equal(gs.enabled, 1);
+        }
+    }
+    g->ops->destroy(g);
+    st->ops->destroy(st);
+    free(p);
+    free(l);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_rate_and_delay),
         cmocka_unit_test(test_shutter_decides_delivery),
         cmocka_unit_test(test_hardware_timed_by_wave),
+        cmocka_unit_test(test_safe_disconnects_the_line),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
