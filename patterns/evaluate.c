@@ -13,8 +13,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define HBIN 0.0005 /* um */
-#define NHIST 40000 /* up to 20 um */
 #define CHUNK 1024
 
 int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov,
@@ -40,11 +38,10 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
     fesla_sample *buf = malloc(CHUNK * sizeof *buf);
     double(*uh)[3] = malloc(hist_n * sizeof *uh);
     uint8_t *gh = calloc(hist_n, 1), *sh = calloc(hist_n, 1);
-    uint32_t *hist = calloc(NHIST, sizeof *hist);
-    struct coverage *cov = want_cov ? coverage_new(pat, 0.05, 4000000) : NULL;
-    if (!buf || !uh || !gh || !sh || !hist || (want_cov && !cov)) {
+    fesla_placement *judge = fesla_placement_new(pat, want_cov);
+    if (!buf || !uh || !gh || !sh || !judge) {
         fesla__error(err, "evaluate", "", "out of memory");
-        free(buf), free(uh), free(gh), free(sh), free(hist), coverage_free(cov);
+        free(buf), free(uh), free(gh), free(sh), fesla_placement_free(judge);
         return -1;
     }
     for (int i = 0; i < hist_n; i++)
@@ -54,8 +51,8 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
 
     double prev[3][3]; /* last three actual positions, for finite-difference limits */
     int nprev = 0;
-    double sum2 = 0, emax = 0, lastp[3] = {0};
-    int64_t k = 0, last_k = -2, over = 0;
+    double lastp[3] = {0};
+    int64_t k = 0, last_k = -2;
     /* propagators for the phases pulses fall on */
     struct {
         int64_t key;
@@ -125,18 +122,7 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
                     for (int a = 0; a < 3; a++)
                         p[a] = tc[c].s[a].Ad[0][0] * x[a][0] + tc[c].s[a].Ad[0][1] * x[a][1] +
                                tc[c].s[a].Bd[0] * uin[a];
-                    double e = fesla_pattern_distance(pat, p);
-                    sum2 += e * e;
-                    emax = fmax(emax, e);
-                    int bin = (int)(e / HBIN);
-                    if (bin >= NHIST)
-                        over++;
-                    else
-                        hist[bin]++;
-                    if (fesla_pattern_in_keep_out(pat, p))
-                        out->keep_out_hits++;
-                    if (cov)
-                        coverage_mark(cov, p);
+                    fesla_placement_add(judge, p);
                     if (last_k == k - 1)
                         out->cut_length_um += v3_dist(p, lastp);
                     v3_copy(lastp, p);
@@ -157,30 +143,21 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
         }
     }
     out->duration_s = out->samples * dt;
-    if (out->pulses > 0) {
-        out->err_rms_um = sqrt(sum2 / out->pulses);
-        out->err_max_um = emax;
-        int64_t rank = (int64_t)ceil(0.99 * out->pulses), acc = 0;
-        out->err_p99_um = emax;
-        for (int b = 0; b < NHIST; b++) {
-            acc += hist[b];
-            if (acc >= rank) {
-                out->err_p99_um = fmin((b + 1) * HBIN, emax);
-                break;
-            }
-        }
-        (void)over;
-    }
-    if (cov)
-        out->coverage = coverage_value(cov);
+    fesla_placement_stats ps;
+    fesla_placement_result(judge, &ps);
+    out->err_rms_um = ps.err_rms_um;
+    out->err_p99_um = ps.err_p99_um;
+    out->err_max_um = ps.err_max_um;
+    out->keep_out_hits = ps.keep_out_hits;
+    out->coverage = ps.coverage;
     out->nwarnings = plan_warnings(plan, out->warnings, 8);
     /* a forced shaper or speed can make a plan that the robust gate thins out: say so */
-    if (cov && out->coverage < 0.999 && out->nwarnings < 8)
+    if (want_cov && out->coverage < 0.999 && out->nwarnings < 8)
         snprintf(out->warnings[out->nwarnings++], sizeof out->warnings[0],
                  "predicted coverage %.4f is below 0.999: the gate refused pulses that would "
                  "miss the surface; try another shaper or a lower speed",
                  out->coverage);
     fesla_plan_rewind(plan);
-    free(buf), free(uh), free(gh), free(sh), free(hist), coverage_free(cov);
+    free(buf), free(uh), free(gh), free(sh), fesla_placement_free(judge);
     return 0;
 }

@@ -163,6 +163,24 @@ typedef struct fesla_summary {
 int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int coverage,
                         fesla_summary *out, fesla_error *err);
 
+/* Judge pulses that were delivered, wherever their positions come from (a replayed model, a
+ * recorded stage trace): distance to the pattern's bounded surface, keep-out hits, and
+ * (optionally, it costs more) coverage of the surface by their voxels. The pattern must
+ * outlive the accumulator. */
+typedef struct fesla_placement fesla_placement;
+typedef struct fesla_placement_stats {
+    int64_t pulses;
+    double err_rms_um, err_p99_um, err_max_um;
+    double coverage; /* -1 if not asked for */
+    int64_t keep_out_hits;
+} fesla_placement_stats;
+
+fesla_placement *fesla_placement_new(const fesla_pattern *pat, int coverage);
+/* Add one pulse (sample frame); returns its distance to the surface. */
+double fesla_placement_add(fesla_placement *p, const double pos[3]);
+void fesla_placement_result(const fesla_placement *p, fesla_placement_stats *out);
+void fesla_placement_free(fesla_placement *p);
+
 #ifdef __cplusplus
 }
 #endif

@@ -11,6 +11,7 @@
  *   raster.c    parts -> pieces (lines, rings, helices, spirals) and their speeds
  *   plan.c      pieces -> shaped, fed-forward samples with robust gating (the stream)
  *   coverage.c  surface sampling for the coverage measure
+ *   placement.c judging delivered pulses: distance, keep-outs, coverage
  *   evaluate.c  replaying a plan through a (possibly wrong) model and judging the pulses
  */
 #ifndef FESLA_PATTERNS_INTERNAL_H

@@ -10,6 +10,7 @@ patterns_src = files(
   'raster.c',
   'plan.c',
   'coverage.c',
+  'placement.c',
   'evaluate.c',
 )
 patterns_inc = include_directories('.')

@@ -146,6 +146,44 @@ static void test_voxel_radius(void **st)
     fesla_pattern_free(pat);
 }
 
+/* The placement judge on pulses whose answer is known: a 0.1 um grid over a 4 x 2 um plane at
+ * a known height covers all of it; the left half covers half; errors are that height. */
+static void test_placement_judge(void **st)
+{
+    (void)st;
+    const char *js = "{\"type\":\"plane\",\"normal\":[0,0,1],\"up\":[0,1,0],\"width\":4,"
+                     "\"height\":2,\"keep_out\":[{\"center\":[1.5,0,0],\"radius\":0.3}]}";
+    fesla_error e;
+    fesla_pattern *pat = fesla_pattern_parse(js, strlen(js), &e);
+    assert_non_null(pat);
+    for (int half = 0; half < 2; half++) {
+        fesla_placement *pl = fesla_placement_new(pat, 1);
+        assert_non_null(pl);
+        int64_t n = 0, in_keep = 0;
+        for (double x = -2; x <= 2 + 1e-9; x += 0.1)
+            for (double y = -1; y <= 1 + 1e-9; y += 0.1) {
+                if (half && x > 0)
+                    continue;
+                double p[3] = {x, y, 0.05};
+                assert_float_equal(fesla_placement_add(pl, p), 0.05, 1e-12);
+                in_keep += (x - 1.5) * (x - 1.5) + y * y + 0.05 * 0.05 < 0.3 * 0.3;
+                n++;
+            }
+        fesla_placement_stats s;
+        fesla_placement_result(pl, &s);
+        assert_int_equal(s.pulses, n);
+        assert_int_equal(s.keep_out_hits, in_keep);
+        assert_float_equal(s.err_p99_um, 0.05, 0.0006);
+        assert_float_equal(s.err_rms_um, 0.05, 1e-9);
+        if (half)
+            assert_float_equal(s.coverage, 0.5, 0.03);
+        else
+            assert_true(s.coverage > 0.999);
+        fesla_placement_free(pl);
+    }
+    fesla_pattern_free(pat);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -153,6 +191,7 @@ int main(void)
         cmocka_unit_test(test_arcs_and_cylinders),
         cmocka_unit_test(test_cups),
         cmocka_unit_test(test_voxel_radius),
+        cmocka_unit_test(test_placement_judge),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
