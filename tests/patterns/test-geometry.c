@@ -147,7 +147,7 @@ static void test_voxel_radius(void **st)
 }
 
 /* The placement judge on pulses whose answer is known: a 0.1 um grid over a 4 x 2 um plane at
- * a known height covers all of it; the left half covers half; errors are that height. */
+ * a known height covers all of it, its left half what the voxels reach; errors are that height. */
 static void test_placement_judge(void **st)
 {
     (void)st;
@@ -160,11 +160,9 @@ static void test_placement_judge(void **st)
         fesla_placement *pl = fesla_placement_new(pat, 1);
         assert_non_null(pl);
         int64_t n = 0, in_keep = 0;
-        for (double x = -2; x <= 2 + 1e-9; x += 0.1)
-            for (double y = -1; y <= 1 + 1e-9; y += 0.1) {
-                if (half && x > 0)
-                    continue;
-                double p[3] = {x, y, 0.05};
+        for (int i = -20; i <= (half ? 0 : 20); i++)
+            for (int j = -10; j <= 10; j++) {
+                double x = 0.1 * i, y = 0.1 * j, p[3] = {x, y, 0.05};
                 assert_float_equal(fesla_placement_add(pl, p), 0.05, 1e-12);
                 in_keep += (x - 1.5) * (x - 1.5) + y * y + 0.05 * 0.05 < 0.3 * 0.3;
                 n++;
@@ -175,8 +173,10 @@ static void test_placement_judge(void **st)
         assert_int_equal(s.keep_out_hits, in_keep);
         assert_float_equal(s.err_p99_um, 0.05, 0.0006);
         assert_float_equal(s.err_rms_um, 0.05, 1e-9);
+        /* x <= 0 plus the voxel's reach (0.249 um at 0.05 um off its centre), over the
+         * plane minus the keep-out's disc */
         if (half)
-            assert_float_equal(s.coverage, 0.5, 0.03);
+            assert_float_equal(s.coverage, (2.249 * 2) / (8 - M_PI * 0.09), 0.01);
         else
             assert_true(s.coverage > 0.999);
         fesla_placement_free(pl);
