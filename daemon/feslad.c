@@ -1,20 +1,56 @@
-/* feslad — the fesla daemon. For now a thin shell over the driver loader (issue #3); the
- * command server, executor, supervisor and storage come with the daemon issue.
+/* feslad — the fesla daemon: owns the instrument, executes cuts, answers every client.
  *
- *   feslad --list-drivers [--plugin-dir DIR]   one line per module: NAME KINDS... — description
- *   feslad --describe NAME [--plugin-dir DIR]   a module's devices and their options
+ *   feslad [--config FILE | --sim] [--command EP] [--events EP] [--data-dir DIR]
+ *          [--plugin-dir DIR] [--verbose]
+ *   feslad --check-config FILE      validate (exit 0, or 2 naming the offending key)
+ *   feslad --list-drivers           one line per driver module
+ *   feslad --describe NAME          a module's devices and their options
+ *   feslad --version | --help
+ *
+ * This file starts the threads (see feslad.h for who owns what), runs the control thread's
+ * loop and shuts down with the beam made safe first. SIGTERM and SIGINT end it with exit 0.
  */
-#include "fesla-driver-util.h"
-#include "loader.h"
+#include "feslad.h"
 
+#include "fesla-driver-util.h"
+#include "log.h"
+
+#include <errno.h>
 #include <getopt.h>
+#include <signal.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <sys/signalfd.h>
+#include <systemd/sd-daemon.h>
+#include <unistd.h>
+#include <zmq.h>
+
+#ifndef FESLA_VERSION
+#define FESLA_VERSION "0"
+#endif
+
+#define MOTION_EP "inproc://fesla-motion"
+#define PLANNER_EP "inproc://fesla-planner"
 
 static int usage(FILE *f, int rc)
 {
-    fprintf(f, "usage: feslad --list-drivers [--plugin-dir DIR]\n"
-               "       feslad --describe NAME [--plugin-dir DIR]\n");
+    fprintf(f,
+            "usage: feslad [--config FILE | --sim] [--command EP] [--events EP] [--data-dir DIR]\n"
+            "              [--plugin-dir DIR] [--verbose]\n"
+            "       feslad --check-config FILE [--plugin-dir DIR]\n"
+            "       feslad --list-drivers [--plugin-dir DIR]\n"
+            "       feslad --describe NAME [--plugin-dir DIR]\n"
+            "       feslad --version | --help\n"
+            "\n"
+            "  --config FILE     configuration (default /etc/fesla/feslad.conf)\n"
+            "  --sim             run on the built-in, all-simulated instrument\n"
+            "  --command EP      command endpoint (default %s)\n"
+            "  --events EP       event endpoint (default %s)\n"
+            "  --data-dir DIR    where run files go\n"
+            "  --plugin-dir DIR  driver modules\n",
+            DEFAULT_COMMAND_EP, DEFAULT_EVENTS_EP);
     return rc;
 }
 
@@ -41,35 +77,11 @@ static void describe(const struct fesla_module *m)
     }
 }
 
-int main(int argc, char **argv)
+static int drivers_command(const char *dir, const char *show)
 {
-    static const struct option longopts[] = {{"list-drivers", no_argument, 0, 'l'},
-                                             {"describe", required_argument, 0, 'd'},
-                                             {"plugin-dir", required_argument, 0, 'p'},
-                                             {"help", no_argument, 0, 'h'},
-                                             {0, 0, 0, 0}};
-    int list = 0, c;
-    const char *dir = NULL, *show = NULL;
-    while ((c = getopt_long(argc, argv, "ld:p:h", longopts, NULL)) != -1) {
-        if (c == 'l')
-            list = 1;
-        else if (c == 'd')
-            show = optarg;
-        else if (c == 'p')
-            dir = optarg;
-        else if (c == 'h')
-            return usage(stdout, 0);
-        else
-            return usage(stderr, 2);
-    }
-    if ((!list && !show) || optind != argc)
-        return usage(stderr, 2);
-    if (!dir)
-        dir = fesla_default_plugin_dir();
     struct fesla_loader *l = fesla_loader_new();
     struct fesla_derr err = {0, ""};
-    int n = fesla_loader_scan(l, dir, &err);
-    if (n < 0) {
+    if (fesla_loader_scan(l, dir, &err) < 0) {
         fprintf(stderr, "feslad: %s\n", err.message);
         fesla_loader_free(l);
         return 1;
@@ -94,4 +106,267 @@ int main(int argc, char **argv)
     }
     fesla_loader_free(l);
     return rc;
+}
+
+/* ---- the control thread --------------------------------------------------------------------- */
+
+static void on_motion(struct daemon *d)
+{
+    struct motion_msg m;
+    while (zmq_recv(d->motion_sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m) {
+        switch (m.type) {
+        case MSG_SNAPSHOT:
+            d->snap = m.snap;
+            d->have_snap = 1;
+            break;
+        case MSG_FAULT:
+            supervisor_fault(d, m.code, m.message);
+            break;
+        case MSG_CUT_STARTED:
+            api_cut_started(d, m.job);
+            break;
+        case MSG_JOB_DONE:
+            api_job_done(d, m.job);
+            break;
+        }
+    }
+}
+
+static void on_planner(struct daemon *d)
+{
+    struct plan_request *q;
+    while (zmq_recv(d->planner_sock, &q, sizeof q, ZMQ_DONTWAIT) == (int)sizeof q)
+        api_plan_done(d, q);
+}
+
+static void drain_log(struct daemon *d)
+{
+    int level;
+    char line[400];
+    unsigned dropped;
+    for (int i = 0; i < 64 && log_next(&level, line, sizeof line, &dropped); i++) {
+        json_t *ev = json_pack("{ssss}", "level", log_level_name(level), "message", line);
+        if (dropped)
+            json_object_set_new(ev, "dropped_before", json_integer(dropped));
+        publish(d, "log", ev);
+    }
+}
+
+static void loop(struct daemon *d)
+{
+    uint64_t wd_usec = 0;
+    int wd = sd_watchdog_enabled(0, &wd_usec) > 0;
+    int64_t next_wd = 0, next_status = 0;
+    char last_status[64] = "";
+    while (!d->stopping) {
+        zmq_pollitem_t it[5] = {
+            {d->cmd, 0, ZMQ_POLLIN, 0},         {d->motion_sock, 0, ZMQ_POLLIN, 0},
+            {d->planner_sock, 0, ZMQ_POLLIN, 0}, {NULL, d->sigfd, ZMQ_POLLIN, 0},
+            {d->zap, 0, ZMQ_POLLIN, 0},
+        };
+        int n = d->zap ? 5 : 4;
+        if (zmq_poll(it, n, 10) < 0 && zmq_errno() != EINTR)
+            break;
+        if (it[3].revents & ZMQ_POLLIN) {
+            struct signalfd_siginfo si;
+            if (read(d->sigfd, &si, sizeof si) == sizeof si) {
+                log_info("signal %d: stopping", (int)si.ssi_signo);
+                d->stopping = 1;
+            }
+        }
+        if (n == 5 && (it[4].revents & ZMQ_POLLIN))
+            auth_handle(&d->auth, d->zap);
+        if (it[1].revents & ZMQ_POLLIN)
+            on_motion(d);
+        if (it[2].revents & ZMQ_POLLIN)
+            on_planner(d);
+        /* a burst of clients is served in turns with everything else */
+        for (int i = 0; i < 64 && (it[0].revents & ZMQ_POLLIN); i++) {
+            int ev = 0;
+            size_t sz = sizeof ev;
+            zmq_getsockopt(d->cmd, ZMQ_EVENTS, &ev, &sz);
+            if (!(ev & ZMQ_POLLIN))
+                break;
+            server_handle_command(d);
+        }
+        supervisor_tick(d);
+        drain_log(d);
+        int64_t now = mono_ns();
+        /* the watchdog is petted only by a loop whose motion thread is alive */
+        if (wd && now >= next_wd) {
+            if (now - atomic_load(&d->motion.heartbeat_ns) < 5000000000LL)
+                sd_notify(0, "WATCHDOG=1");
+            next_wd = now + (int64_t)wd_usec * 1000 / 2;
+        }
+        if (now >= next_status) {
+            char st[64];
+            snprintf(st, sizeof st, "%s%s", supervisor_state(d), d->armed_until_ns ? ", armed" : "");
+            if (strcmp(st, last_status)) {
+                sd_notifyf(0, "STATUS=%s", st);
+                snprintf(last_status, sizeof last_status, "%s", st);
+            }
+            next_status = now + 100000000;
+        }
+    }
+}
+
+/* Beam first, then finish the running job, then take everything down. */
+static void shutdown_daemon(struct daemon *d)
+{
+    sd_notify(0, "STOPPING=1");
+    supervisor_abort(d, ABORT_EXIT);
+    instrument_safe(&d->in);
+    int64_t until = mono_ns() + 3000000000LL;
+    while (d->job && mono_ns() < until) {
+        zmq_pollitem_t it = {d->motion_sock, 0, ZMQ_POLLIN, 0};
+        zmq_poll(&it, 1, 20);
+        on_motion(d);
+    }
+    if (d->job)
+        log_error("the motion thread did not finish its job in 3 s; leaving anyway (beam safe)");
+    motion_stop(&d->motion);
+    on_motion(d);
+    const void *stop = NULL;
+    zmq_send(d->planner_sock, &stop, sizeof stop, 0);
+    planner_stop(d->planner);
+    on_planner(d);
+    while (d->pending)
+        pending_drop(d, d->pending);
+    json_decref(d->last_cut);
+    server_close(d);
+    zmq_close(d->motion_sock);
+    zmq_close(d->planner_sock);
+    instrument_close(&d->in);
+    zmq_ctx_term(d->zctx);
+    config_free(&d->cfg);
+    log_info("stopped");
+}
+
+static void lock_memory(const struct daemon *d)
+{
+    if (!d->cfg.daemon.lock_memory)
+        return;
+#if defined(__SANITIZE_ADDRESS__)
+    log_info("memory not locked: AddressSanitizer maps terabytes of shadow memory");
+#else
+    if (mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT))
+        log_warn("memory not locked (mlockall: %s); page faults may delay the motion thread",
+                 strerror(errno));
+    else
+        log_info("memory locked");
+#endif
+}
+
+int main(int argc, char **argv)
+{
+    enum { O_CONFIG = 1, O_SIM, O_COMMAND, O_EVENTS, O_DATA, O_PLUGINS, O_CHECK, O_LIST,
+           O_DESCRIBE, O_VERSION, O_HELP, O_VERBOSE };
+    static const struct option longopts[] = {
+        {"config", required_argument, 0, O_CONFIG},     {"sim", no_argument, 0, O_SIM},
+        {"command", required_argument, 0, O_COMMAND},   {"events", required_argument, 0, O_EVENTS},
+        {"data-dir", required_argument, 0, O_DATA},     {"plugin-dir", required_argument, 0, O_PLUGINS},
+        {"check-config", required_argument, 0, O_CHECK}, {"list-drivers", no_argument, 0, O_LIST},
+        {"describe", required_argument, 0, O_DESCRIBE}, {"version", no_argument, 0, O_VERSION},
+        {"help", no_argument, 0, O_HELP},                {"verbose", no_argument, 0, O_VERBOSE},
+        {0, 0, 0, 0}};
+    const char *config = NULL, *command = NULL, *events = NULL, *data = NULL, *plugins = NULL,
+               *check = NULL, *show = NULL;
+    int sim = 0, list = 0, verbose = 0, c;
+    while ((c = getopt_long(argc, argv, "hv", longopts, NULL)) != -1) {
+        switch (c) {
+        case O_CONFIG: config = optarg; break;
+        case O_SIM: sim = 1; break;
+        case O_COMMAND: command = optarg; break;
+        case O_EVENTS: events = optarg; break;
+        case O_DATA: data = optarg; break;
+        case O_PLUGINS: plugins = optarg; break;
+        case O_CHECK: check = optarg; break;
+        case O_LIST: list = 1; break;
+        case O_DESCRIBE: show = optarg; break;
+        case O_VERSION: printf("feslad %s (API %d)\n", FESLA_VERSION, FESLA_API_VERSION); return 0;
+        case 'h':
+        case O_HELP: return usage(stdout, 0);
+        case 'v':
+        case O_VERBOSE: verbose = 1; break;
+        default: return usage(stderr, 2);
+        }
+    }
+    if (optind != argc || (config && sim))
+        return usage(stderr, 2);
+    log_init(verbose);
+    static struct daemon D;
+    struct daemon *d = &D;
+    const char *dir = plugins ? plugins : fesla_default_plugin_dir();
+    if (list || show)
+        return drivers_command(dir, show);
+
+    char err[640];
+    if (config_load(&d->cfg, check ? check : sim ? NULL : config ? config : "/etc/fesla/feslad.conf",
+                    err, sizeof err)) {
+        fprintf(stderr, "feslad: %s\n", err);
+        return 2;
+    }
+    const char *over[][2] = {{"command", command}, {"events", events}, {"data_dir", data},
+                             {"plugin_dir", plugins}};
+    for (int i = 0; i < 4; i++)
+        if (over[i][1] && config_set(&d->cfg, "daemon", over[i][0], over[i][1], err, sizeof err)) {
+            fprintf(stderr, "feslad: --%s: %s\n", over[i][0], err);
+            return 2;
+        }
+    if (!plugins && d->cfg.daemon.plugin_dir[0])
+        dir = d->cfg.daemon.plugin_dir;
+    d->plugin_dir = dir;
+    if (check) {
+        if (instrument_check(&d->cfg, dir, err, sizeof err)) {
+            fprintf(stderr, "feslad: %s\n", err);
+            return 2;
+        }
+        printf("%s: ok\n", check);
+        config_free(&d->cfg);
+        return 0;
+    }
+
+    /* signals are read in the loop: every thread started below inherits the block */
+    sigset_t mask;
+    sigemptyset(&mask);
+    sigaddset(&mask, SIGINT);
+    sigaddset(&mask, SIGTERM);
+    sigaddset(&mask, SIGHUP);
+    pthread_sigmask(SIG_BLOCK, &mask, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    d->sigfd = signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
+    d->started_ns = mono_ns();
+    log_info("feslad %s starting (%s)", FESLA_VERSION, d->cfg.source);
+    lock_memory(d);
+
+    if (instrument_open(&d->in, &d->cfg, dir, err, sizeof err)) {
+        log_error("%s", err);
+        config_free(&d->cfg);
+        return 1;
+    }
+    calibration_init(&d->cal, &d->cfg.calibration, d->in.camera ? d->in.camera_info.pixel_um : 0,
+                     d->in.camera ? d->in.camera_info.sensor_width : 0,
+                     d->in.camera ? d->in.camera_info.sensor_height : 0);
+    d->zctx = zmq_ctx_new();
+    d->motion_sock = zmq_socket(d->zctx, ZMQ_PAIR);
+    d->planner_sock = zmq_socket(d->zctx, ZMQ_PAIR);
+    zmq_bind(d->motion_sock, MOTION_EP);
+    zmq_bind(d->planner_sock, PLANNER_EP);
+    d->planner = planner_start(d->zctx, PLANNER_EP);
+    if (!d->planner || motion_start(&d->motion, d->zctx, MOTION_EP, &d->in, &d->cfg.safety,
+                                    (int)d->cfg.daemon.rt_priority)) {
+        log_error("cannot start threads");
+        return 1;
+    }
+    if (server_open(d, err, sizeof err)) {
+        log_error("%s", err);
+        d->stopping = 1;
+        shutdown_daemon(d);
+        return 1;
+    }
+    sd_notify(0, "READY=1\nSTATUS=idle");
+    log_info("ready");
+    loop(d);
+    shutdown_daemon(d);
+    return 0;
 }

@@ -1,3 +1,22 @@
-# daemon/: feslad.
-feslad = executable('feslad', 'feslad.c', dependencies: loader_dep, install: true,
-  install_dir: get_option('sbindir'))
+# daemon/: feslad, the control thread and the threads it starts (see feslad.h).
+zmq = dependency('libzmq')
+systemd = dependency('libsystemd')
+threads = dependency('threads')
+feslad_src = files(
+  'feslad.c',
+  'server.c',
+  'api.c',
+  'supervisor.c',
+  'auth.c',
+  'config.c',
+  'calibration.c',
+  'instrument.c',
+  'planner.c',
+  'motion.c',
+  'delivery.c',
+  'log.c',
+)
+feslad = executable('feslad', feslad_src,
+  dependencies: [loader_dep, patterns_dep, zmq, systemd, jansson, threads, libm],
+  c_args: '-DFESLA_VERSION="@0@"'.format(meson.project_version()),
+  install: true, install_dir: get_option('sbindir'))

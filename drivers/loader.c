@@ -207,11 +207,10 @@ static uint32_t ops_version(uint32_t kind)
     return 0;
 }
 
-int fesla_loader_create(const struct fesla_loader *l, const char *driver, uint32_t kind,
-                        const struct fesla_host *host, const char *name,
-                        const struct fesla_options *opts, void **device, struct fesla_derr *err)
+static int find_factory(const struct fesla_loader *l, const char *driver, uint32_t kind,
+                        const char *name, const struct fesla_factory **out,
+                        struct fesla_derr *err)
 {
-    *device = NULL;
     const struct fesla_module *m = fesla_loader_find(l, driver);
     if (!m) {
         char have[256] = "";
@@ -224,15 +223,26 @@ int fesla_loader_create(const struct fesla_loader *l, const char *driver, uint32
         return fesla_fail(err, FESLA_E_INVALID, "%s: driver = %s: no such driver module (have: %s)",
                           name, driver, have[0] ? have : "none");
     }
-    const struct fesla_factory *f = NULL;
-    for (size_t i = 0; i < m->nfactories && !f; i++)
-        if (m->factories[i]->kind == kind)
-            f = m->factories[i];
-    if (!f)
-        return fesla_fail(err, FESLA_E_INVALID, "%s: driver = %s: it provides no %s", name,
-                          driver, fesla_kind_name(kind));
+    for (size_t i = 0; i < m->nfactories; i++)
+        if (m->factories[i]->kind == kind) {
+            *out = m->factories[i];
+            return FESLA_OK;
+        }
+    return fesla_fail(err, FESLA_E_INVALID, "%s: driver = %s: it provides no %s", name, driver,
+                      fesla_kind_name(kind));
+}
+
+int fesla_loader_create(const struct fesla_loader *l, const char *driver, uint32_t kind,
+                        const struct fesla_host *host, const char *name,
+                        const struct fesla_options *opts, void **device, struct fesla_derr *err)
+{
+    *device = NULL;
+    const struct fesla_factory *f;
+    int rc = find_factory(l, driver, kind, name, &f, err);
+    if (rc)
+        return rc;
     void *dev = NULL;
-    int rc = f->create(host, name, opts, &dev, err);
+    rc = f->create(host, name, opts, &dev, err);
     if (rc != FESLA_OK)
         return rc;
     /* every kind's handle starts with a pointer to a table that starts with its version */
@@ -245,6 +255,28 @@ int fesla_loader_create(const struct fesla_loader *l, const char *driver, uint32
     }
     *device = dev;
     return FESLA_OK;
+}
+
+int fesla_loader_check_options(const struct fesla_loader *l, const char *driver, uint32_t kind,
+                               const char *name, const struct fesla_options *opts,
+                               struct fesla_derr *err)
+{
+    const struct fesla_factory *f;
+    int rc = find_factory(l, driver, kind, name, &f, err);
+    if (rc || !f->options)
+        return rc;
+    /* the driver's options struct is private; a scratch block covering every offset in its
+     * table is all the parser writes to */
+    size_t size = 0;
+    for (const struct fesla_option_spec *s = f->options; s->key; s++)
+        if (s->offset + FESLA_OPT_STRLEN > size)
+            size = s->offset + FESLA_OPT_STRLEN;
+    void *scratch = calloc(1, size + 16);
+    if (!scratch)
+        return fesla_fail(err, FESLA_E_NOMEM, "%s: out of memory", name);
+    rc = fesla_options_parse(f->options, opts, scratch, name, err);
+    free(scratch);
+    return rc;
 }
 
 void fesla_loader_describe(const struct fesla_module *m, char *buf, size_t n)

@@ -29,6 +29,11 @@ int fesla_loader_create(const struct fesla_loader *l, const char *driver, uint32
                         const struct fesla_host *host, const char *name,
                         const struct fesla_options *opts, void **device, struct fesla_derr *err);
 
+/* Check options against a factory's table without creating a device (--check-config). */
+int fesla_loader_check_options(const struct fesla_loader *l, const char *driver, uint32_t kind,
+                               const char *name, const struct fesla_options *opts,
+                               struct fesla_derr *err);
+
 /* One line per module: "NAME KIND... — description". */
 void fesla_loader_describe(const struct fesla_module *m, char *buf, size_t n);
 

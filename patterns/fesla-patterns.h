@@ -77,6 +77,8 @@ void fesla_pattern_free(fesla_pattern *p);
 char *fesla_pattern_to_json(const fesla_pattern *p);
 /* Number of surfaces after flattening "multi". */
 int fesla_pattern_parts(const fesla_pattern *p);
+/* The smallest tolerance_um of its parts: what every pulse must meet. */
+double fesla_pattern_tolerance(const fesla_pattern *p);
 /* Distance from a point (sample frame) to the pattern's bounded surface (the union of parts). */
 double fesla_pattern_distance(const fesla_pattern *p, const double pt[3]);
 /* 1 if pt lies in any keep-out of the pattern. */

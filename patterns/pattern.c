@@ -524,6 +524,14 @@ char *fesla_pattern_to_json(const fesla_pattern *p)
 
 int fesla_pattern_parts(const fesla_pattern *p) { return p ? p->nparts : 0; }
 
+double fesla_pattern_tolerance(const fesla_pattern *p)
+{
+    double t = INFINITY;
+    for (int i = 0; i < p->nparts; i++)
+        t = fmin(t, p->parts[i].tol_um);
+    return t;
+}
+
 double fesla_pattern_distance(const fesla_pattern *p, const double x[3])
 {
     double best = INFINITY;

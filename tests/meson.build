@@ -11,4 +11,6 @@ test_env.set('PYTHONDONTWRITEBYTECODE', '1')
 
 subdir('patterns')
 subdir('drivers')
+subdir('daemon')
+subdir('integration')
 subdir('bench')

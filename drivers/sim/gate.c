@@ -48,9 +48,10 @@ static void gate_safe(struct fesla_gate *g)
 {
     struct sim_gate *gt = GT(g);
     struct sim_world *w = gt->d.w;
+    int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
     w->gate_external = false; /* the line no longer reaches the picker */
-    switch_push(&w->gate, world_stamp(w), 0);
+    switch_push(&w->gate, world_stamp(w, called), 0);
     gt->enabled = 0;
     pthread_mutex_unlock(&w->mu);
 }
@@ -76,8 +77,9 @@ static int gate_enable(struct fesla_gate *g, int on, struct fesla_derr *err)
     if (rc)
         return rc;
     struct sim_world *w = gt->d.w;
+    int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
-    int64_t t = world_stamp(w);
+    int64_t t = world_stamp(w, called);
     if (gt->line) {
         w->gate_external = !!on;
         switch_push(&w->gate, t, on && (w->lines & FESLA_LINE_GATE));

@@ -51,10 +51,11 @@ static void shutter_safe(struct fesla_shutter *s)
 {
     struct sim_shutter *sh = SH(s);
     struct sim_world *w = sh->d.w;
+    int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
     w->shutter_external = false;
     if (switch_on_at(&w->shutter, INT64_MAX) || sh->commanded)
-        switch_push(&w->shutter, world_stamp(w), 0);
+        switch_push(&w->shutter, world_stamp(w, called), 0);
     w->shutter.lease_end_ns = 0;
     sh->commanded = 0;
     pthread_mutex_unlock(&w->mu);
@@ -81,12 +82,13 @@ static int shutter_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr
         return fesla_fail(err, FESLA_E_INVALID, "%s: open: lease_ms must be >= 0 (got %d)",
                           sh->d.name, lease_ms);
     struct sim_world *w = sh->d.w;
+    int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
     if (w->shutter_external) {
         pthread_mutex_unlock(&w->mu);
         return fesla_fail(err, FESLA_E_STATE, "%s: open: driven by the trigger line", sh->d.name);
     }
-    int64_t t = world_stamp(w);
+    int64_t t = world_stamp(w, called);
     switch_push(&w->shutter, t, 1);
     int64_t lease = lease_ms ? (int64_t)lease_ms * 1000000 : sh->lease_ns;
     w->shutter.lease_end_ns = lease ? t + lease : 0;
@@ -103,8 +105,9 @@ static int shutter_renew(struct fesla_shutter *s, struct fesla_derr *err)
     if (rc)
         return rc;
     struct sim_world *w = sh->d.w;
+    int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
-    int64_t t = world_stamp(w);
+    int64_t t = world_stamp(w, called);
     if (!sh->commanded || (w->shutter.lease_end_ns && t >= w->shutter.lease_end_ns))
         rc = fesla_fail(err, FESLA_E_STATE, "%s: renew: the shutter is not open (lease expired?)",
                         sh->d.name);

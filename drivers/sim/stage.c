@@ -67,9 +67,19 @@ static void stage_destroy(struct fesla_stage *s)
     free(s);
 }
 
-static void stop_here(struct sim_world *w, int state)
+/* Stop at the servo tick of the call: the physics may not have computed the ticks up to now
+ * yet, and the wave did run (and record, and fire) until this moment. */
+static void stop_here(struct sim_world *w, int state, int64_t called)
 {
-    if (w->wstate == WAVE_RUNNING || w->wstate == WAVE_ARMED)
+    if (w->wstate == WAVE_RUNNING) {
+        /* the tick in progress at the call still runs (and records) to its end */
+        int64_t k = (world_stamp(w, called) - w->t0_ns + w->dt_ns - 1) / w->dt_ns;
+        if (!w->wstop || k < w->wstop_tick)
+            w->wstop_tick = k, w->wstop_state = state;
+        w->wstop = true;
+        return;
+    }
+    if (w->wstate == WAVE_ARMED)
         w->wstate = state;
     for (int k = 0; k < 3; k++)
         w->setpoint[k] = w->x[k][0];
@@ -79,8 +89,9 @@ static void stop_here(struct sim_world *w, int state)
 static void stage_safe(struct fesla_stage *s)
 {
     struct sim_world *w = ST(s)->d.w;
+    int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
-    stop_here(w, WAVE_ABORTED);
+    stop_here(w, WAVE_ABORTED, called);
     pthread_mutex_unlock(&w->mu);
 }
 
@@ -215,8 +226,12 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
     } else if (w->wstate == WAVE_RUNNING || w->wstate == WAVE_ARMED) {
         rc = fesla_fail(err, FESLA_E_BUSY, "%s: start: a wave is running", st->d.name);
     } else {
-        /* at the first tick not yet computed and not before start_ns */
+        /* at the first tick not yet computed, not before now (a late physics batch must not
+         * start the wave in the past, before the shutter opened) and not before start_ns */
         int64_t n = w->tick + 1;
+        int64_t k_now = (world_now_ns() - w->t0_ns + w->dt_ns - 1) / w->dt_ns;
+        if (k_now > n)
+            n = k_now;
         if (start_ns > 0) {
             int64_t k = (start_ns - w->t0_ns + w->dt_ns - 1) / w->dt_ns;
             if (k > n)
@@ -224,6 +239,7 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
         }
         w->wstart_tick = n;
         w->wstate = WAVE_ARMED;
+        w->wstop = false;
         w->werror = 0;
         w->wmsg[0] = 0;
         w->disturbance[0] = w->disturbance[1] = w->disturbance[2] = 0;

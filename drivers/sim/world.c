@@ -78,10 +78,10 @@ bool switch_on_at(const struct sim_switch *s, int64_t t)
     return state;
 }
 
-int64_t world_stamp(struct sim_world *w)
+int64_t world_stamp(struct sim_world *w, int64_t called_ns)
 {
-    int64_t now = world_now_ns(), done = w->t0_ns + w->tick * w->dt_ns;
-    return now > done ? now : done;
+    int64_t done = w->t0_ns + w->tick * w->dt_ns;
+    return called_ns > done ? called_ns : done;
 }
 
 void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3])
@@ -193,6 +193,12 @@ static void tick(struct sim_world *w)
             w->grid_anchor_ns = tn;
             w->next_pulse = 0;
         }
+    }
+    if (w->wstate == WAVE_RUNNING && w->wstop && n >= w->wstop_tick) {
+        w->wstate = w->wstop_state; /* stopped where it was when safe() was called */
+        for (int k = 0; k < 3; k++)
+            w->setpoint[k] = w->x[k][0];
+        w->wstop = false;
     }
     int64_t i = -1;
     if (w->wstate == WAVE_RUNNING) {

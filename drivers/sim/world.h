@@ -78,6 +78,9 @@ struct sim_world {
     size_t wn, wcap;
     int wstate;
     int64_t wstart_tick;
+    bool wstop;                  /* safe()/abort() stop the wave at wstop_tick (sim time of the call) */
+    int64_t wstop_tick;
+    int wstop_state;
     int werror;
     char wmsg[200];
     struct fesla_trace_sample *trace;
@@ -117,8 +120,9 @@ int64_t world_now_ns(void);
 /* Caller holds w->mu. */
 bool switch_on_at(const struct sim_switch *s, int64_t t_ns);
 void switch_push(struct sim_switch *s, int64_t t_ns, int on);
-/* A command's timestamp: now, but never before what the physics already computed. */
-int64_t world_stamp(struct sim_world *w);
+/* A command's timestamp: when it was called (read before taking w->mu, which the physics may
+ * hold for a whole batch), but never before what the physics already computed. */
+int64_t world_stamp(struct sim_world *w, int64_t called_ns);
 /* True stage position at time t (from the history ring), caller holds w->mu. */
 void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3]);
 double sim_gauss(uint64_t *s);

@@ -1,0 +1,365 @@
+/* planner.c — the planner thread (see planner.h). */
+#include "planner.h"
+
+#include "delivery.h"
+#include "log.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <zmq.h>
+
+#define CACHE 8
+#define CACHE_SAMPLES 4000000 /* about 200 MB of waves at most */
+#define PATH_POINTS 4000
+#define DETAIL_PULSES 20000
+
+struct planner {
+    pthread_t thread;
+    void *zctx;
+    char endpoint[64];
+    struct prepared *cache[CACHE]; /* most recent first; owned by the thread */
+};
+
+void prepared_ref(struct prepared *p) { atomic_fetch_add(&p->refs, 1); }
+
+void prepared_unref(struct prepared *p)
+{
+    if (!p || atomic_fetch_sub(&p->refs, 1) != 1)
+        return;
+    free(p->key);
+    fesla_pattern_free(p->pattern);
+    free(p->pattern_json);
+    free(p->pos);
+    free(p->pred);
+    free(p->lines);
+    json_decref(p->summary);
+    free(p);
+}
+
+void plan_request_free(struct plan_request *r)
+{
+    if (!r)
+        return;
+    fesla_pattern_free(r->pattern);
+    prepared_unref(r->prep);
+    json_decref(r->detail_json);
+    free(r);
+}
+
+static double ms_since(const struct timespec *t0)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (t.tv_sec - t0->tv_sec) * 1e3 + (t.tv_nsec - t0->tv_nsec) * 1e-6;
+}
+
+static void fail(struct plan_request *r, const char *code, const char *field, const char *fmt,
+                 ...) __attribute__((format(printf, 4, 5)));
+static void fail(struct plan_request *r, const char *code, const char *field, const char *fmt, ...)
+{
+    r->ok = 0;
+    snprintf(r->code, sizeof r->code, "%s", code);
+    snprintf(r->field, sizeof r->field, "%s", field);
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(r->message, sizeof r->message, fmt, ap);
+    va_end(ap);
+}
+
+/* Everything a plan depends on, as text: equal keys, equal plans. */
+static char *make_key(const struct plan_request *r, const char *pattern_json)
+{
+    const fesla_plan_options *o = &r->opt;
+    const fesla_model *m = &r->model;
+    char opts[1400];
+    int k = snprintf(opts, sizeof opts,
+                     "|a%.9g,%.9g,%.9g|f%.9g,%.9g,%.9g|r%.9g,%.9g|d%.9g,%.9g,%.9g|t%.9g|b%lld,%.9g"
+                     "|s%d,%.9g|l%d|m%s,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g",
+                     o->anchor_stage_um[0], o->anchor_stage_um[1], o->anchor_stage_um[2],
+                     o->from_um[0], o->from_um[1], o->from_um[2], o->rate_hz, o->rep_rate_hz,
+                     o->gate_delay_s, o->shutter_open_delay_s, o->shutter_close_delay_s,
+                     o->tolerance_um, (long long)o->max_samples, o->max_duration_s, o->shaper,
+                     o->speed, r->shutter_line, m->name, m->delay_samples, m->v_max_um_s,
+                     m->a_max_um_s2, m->j_max_um_s3, m->f_rel_lo, m->f_rel_hi, m->zeta_rel_lo,
+                     m->zeta_rel_hi);
+    for (int i = 0; i < 9 && k < (int)sizeof opts; i++)
+        k += snprintf(opts + k, sizeof opts - k, ",%.9g", o->rotation[i]);
+    for (int a = 0; a < 3 && k < (int)sizeof opts; a++)
+        k += snprintf(opts + k, sizeof opts - k, ",%.9g,%.9g,%.9g,%.9g", m->axis[a].f_hz,
+                      m->axis[a].zeta, m->axis[a].min_um, m->axis[a].max_um);
+    size_t len = strlen(pattern_json) + strlen(opts) + 1;
+    char *key = malloc(len);
+    if (key)
+        snprintf(key, len, "%s%s", pattern_json, opts);
+    return key;
+}
+
+static struct prepared *cache_find(struct planner *p, const char *key)
+{
+    for (int i = 0; i < CACHE; i++)
+        if (p->cache[i] && !strcmp(p->cache[i]->key, key)) {
+            struct prepared *hit = p->cache[i];
+            memmove(&p->cache[1], &p->cache[0], i * sizeof p->cache[0]); /* to the front */
+            p->cache[0] = hit;
+            return hit;
+        }
+    return NULL;
+}
+
+static void cache_put(struct planner *p, struct prepared *prep)
+{
+    prepared_ref(prep);
+    prepared_unref(p->cache[CACHE - 1]);
+    memmove(&p->cache[1], &p->cache[0], (CACHE - 1) * sizeof p->cache[0]);
+    p->cache[0] = prep;
+    size_t total = 0;
+    for (int i = 0; i < CACHE; i++) {
+        if (!p->cache[i])
+            continue;
+        total += p->cache[i]->n;
+        if (i > 0 && total > CACHE_SAMPLES) {
+            prepared_unref(p->cache[i]);
+            p->cache[i] = NULL;
+        }
+    }
+}
+
+/* The laser must never dwell: a stretch of gate-on samples over which the predicted focus
+ * moves less than dwell_speed x dwell_ms is refused before anything moves. */
+static int dwell_check(const struct prepared *pp, const struct safety_cfg *s, double *at_s,
+                       double *moved_um)
+{
+    size_t w = (size_t)ceil(s->dwell_ms * 1e-3 * pp->opt.rate_hz);
+    if (w < 1)
+        w = 1;
+    double need = s->dwell_speed_um_s * s->dwell_ms * 1e-3;
+    size_t run = 0;
+    for (size_t i = 0; i < pp->n; i++) {
+        run = pp->lines[i] & FESLA_LINE_GATE ? run + 1 : 0;
+        if (run > w) {
+            double d = 0;
+            for (int k = 0; k < 3; k++)
+                d += (pp->pred[i][k] - pp->pred[i - w][k]) * (pp->pred[i][k] - pp->pred[i - w][k]);
+            if (sqrt(d) < need) {
+                *at_s = i / pp->opt.rate_hz;
+                *moved_um = sqrt(d);
+                return -1;
+            }
+        }
+    }
+    return 0;
+}
+
+static json_t *summary_json(fesla_plan *plan, const struct prepared *pp)
+{
+    fesla_summary s;
+    fesla_error e;
+    if (fesla_plan_evaluate(plan, NULL, 1, &s, &e))
+        return NULL;
+    json_t *w = json_array();
+    for (int i = 0; i < s.nwarnings; i++)
+        json_array_append_new(w, json_string(s.warnings[i]));
+    return json_pack("{sfsfsfsIsIsfsfsfsfsfsfs{sfsfsfsf}sIsssssosfsf}", "duration_s",
+                     s.duration_s, "rate_hz", pp->opt.rate_hz, "rep_rate_hz", pp->opt.rep_rate_hz,
+                     "samples", (json_int_t)s.samples, "pulses", (json_int_t)s.pulses,
+                     "cut_length_um", s.cut_length_um, "max_speed_um_s", s.max_speed_um_s,
+                     "max_accel_um_s2", s.max_accel_um_s2, "max_jerk_um_s3", s.max_jerk_um_s3,
+                     "first_pulse_s", s.first_pulse_s, "last_pulse_s", s.last_pulse_s,
+                     "predicted", "err_rms_um", s.err_rms_um, "err_p99_um", s.err_p99_um,
+                     "err_max_um", s.err_max_um, "coverage", s.coverage, "keep_out_hits",
+                     (json_int_t)s.keep_out_hits, "raster", pp->raster, "shaper", pp->shaper,
+                     "warnings", w, "tolerance_um", pp->tolerance_um, "first_gate_s",
+                     pp->first_gate_s);
+}
+
+static void add_pulse(void *ctx, double t, const double p[3], double e)
+{
+    (void)t, (void)e;
+    json_t *a = ctx;
+    if (json_array_size(a) < DETAIL_PULSES)
+        json_array_append_new(a, json_pack("[fff]", p[0], p[1], p[2]));
+}
+
+/* The path (predicted focus, sample frame) and the pulses the prediction delivers. */
+static json_t *detail_json(const struct plan_request *r, const struct prepared *pp)
+{
+    json_t *path = json_array(), *pulses = json_array();
+    size_t step = pp->n > PATH_POINTS ? (pp->n + PATH_POINTS - 1) / PATH_POINTS : 1;
+    for (size_t i = 0; i < pp->n; i += step) {
+        double p[3];
+        calibration_to_sample(&pp->cal, pp->anchor, pp->pred[i], p);
+        json_array_append_new(path, json_pack("[fffb]", p[0], p[1], p[2],
+                                              (pp->lines[i] & FESLA_LINE_GATE) != 0));
+    }
+    struct delivery_rules rules = {pp->opt.rate_hz, pp->opt.rep_rate_hz, pp->opt.gate_delay_s,
+                                   pp->opt.shutter_open_delay_s, pp->opt.shutter_close_delay_s,
+                                   r->shutter_line, -1, 1e30, 1e30};
+    struct delivery d;
+    if (delivery_init(&d, &rules, pp->pattern, &pp->cal, pp->anchor, 0) == 0) {
+        d.on_pulse = add_pulse;
+        d.ctx = pulses;
+        struct fesla_trace_sample s[256];
+        for (size_t i = 0; i < pp->n;) {
+            size_t k = 0;
+            for (; k < 256 && i < pp->n; k++, i++) {
+                s[k].n = (int64_t)i;
+                memcpy(s[k].act_um, pp->pred[i], sizeof s[k].act_um);
+                memcpy(s[k].cmd_um, pp->pos[i], sizeof s[k].cmd_um);
+                s[k].lines = pp->lines[i];
+            }
+            delivery_feed(&d, s, k);
+        }
+        delivery_free(&d);
+    }
+    return json_pack("{soso}", "path", path, "pulse_positions", pulses);
+}
+
+static void plan_one(struct planner *pl, struct plan_request *r)
+{
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    char *pj = fesla_pattern_to_json(r->pattern);
+    char *key = pj ? make_key(r, pj) : NULL;
+    if (!key) {
+        free(pj);
+        fail(r, "internal", "", "out of memory");
+        return;
+    }
+    struct prepared *hit = cache_find(pl, key);
+    if (hit && (r->kind == PLAN_FOR_CUT || hit->summary)) {
+        free(pj);
+        free(key);
+        prepared_ref(hit);
+        r->prep = hit;
+        r->cached = 1;
+        r->ok = 1;
+        if (r->detail)
+            r->detail_json = detail_json(r, hit);
+        r->plan_ms = ms_since(&t0);
+        return;
+    }
+    fesla_error e;
+    fesla_plan *plan = fesla_plan_create(r->pattern, &r->model, &r->opt, &e);
+    if (!plan) {
+        free(pj);
+        free(key);
+        if (!strcmp(e.field, "plan"))
+            fail(r, "internal", "", "planner: %s", e.problem);
+        else
+            fail(r, "invalid_argument", "pattern", "pattern: %s: %s (got %s)", e.field, e.problem,
+                 e.value);
+        if (strcmp(e.field, "plan") && strcmp(e.field, "pattern"))
+            snprintf(r->field, sizeof r->field, "pattern.%s", e.field);
+        return;
+    }
+    struct prepared *pp = calloc(1, sizeof *pp);
+    size_t n = (size_t)fesla_plan_samples(plan);
+    if (pp) {
+        atomic_init(&pp->refs, 1);
+        pp->pos = malloc(n * sizeof *pp->pos);
+        pp->pred = malloc(n * sizeof *pp->pred);
+        pp->lines = malloc(n);
+        pp->pattern = fesla_pattern_parse(pj, strlen(pj), &e);
+    }
+    if (!pp || !pp->pos || !pp->pred || !pp->lines || !pp->pattern) {
+        free(pj);
+        free(key);
+        if (pp)
+            prepared_unref(pp);
+        fesla_plan_free(plan);
+        fail(r, "internal", "", "out of memory for a plan of %zu samples", n);
+        return;
+    }
+    pp->key = key;
+    pp->pattern_json = pj;
+    pp->opt = r->opt;
+    pp->cal = r->cal;
+    memcpy(pp->anchor, r->opt.anchor_stage_um, sizeof pp->anchor);
+    memcpy(pp->from, r->opt.from_um, sizeof pp->from);
+    pp->tolerance_um = fesla_pattern_tolerance(pp->pattern);
+    snprintf(pp->raster, sizeof pp->raster, "%s", fesla_plan_raster(plan));
+    snprintf(pp->shaper, sizeof pp->shaper, "%s", fesla_plan_shaper_name(plan));
+    pp->first_gate_s = pp->last_gate_s = -1;
+    fesla_sample buf[1024];
+    size_t got, i = 0;
+    while ((got = fesla_plan_read(plan, buf, 1024)) > 0)
+        for (size_t k = 0; k < got && i < n; k++, i++) {
+            calibration_to_stage(&pp->cal, pp->anchor, buf[k].cmd, pp->pos[i]);
+            calibration_to_stage(&pp->cal, pp->anchor, buf[k].act, pp->pred[i]);
+            pp->lines[i] = (buf[k].gate ? FESLA_LINE_GATE : 0) |
+                           (r->shutter_line && buf[k].shutter ? FESLA_LINE_SHUTTER : 0);
+            if (buf[k].gate) {
+                pp->gated++;
+                if (pp->first_gate_s < 0)
+                    pp->first_gate_s = i / r->opt.rate_hz;
+                pp->last_gate_s = i / r->opt.rate_hz;
+            }
+        }
+    pp->n = i;
+    double at, moved;
+    if (dwell_check(pp, &r->safety, &at, &moved)) {
+        fail(r, "invalid_argument", "pattern",
+             "pattern: the laser would dwell: the focus moves %.3g um in %.3g ms with the gate on "
+             "at t = %.4f s ([safety] dwell_speed_um_s = %g)",
+             moved, r->safety.dwell_ms, at, r->safety.dwell_speed_um_s);
+        prepared_unref(pp);
+        fesla_plan_free(plan);
+        return;
+    }
+    if (r->kind == PLAN_DRY_RUN)
+        pp->summary = summary_json(plan, pp);
+    fesla_plan_free(plan);
+    cache_put(pl, pp);
+    r->prep = pp;
+    r->ok = 1;
+    if (r->detail)
+        r->detail_json = detail_json(r, pp);
+    r->plan_ms = ms_since(&t0);
+}
+
+static void *planner_main(void *arg)
+{
+    struct planner *pl = arg;
+    void *s = zmq_socket(pl->zctx, ZMQ_PAIR);
+    zmq_connect(s, pl->endpoint);
+    for (;;) {
+        struct plan_request *r = NULL;
+        if (zmq_recv(s, &r, sizeof r, 0) != (int)sizeof r)
+            continue;
+        if (!r)
+            break;
+        plan_one(pl, r);
+        zmq_send(s, &r, sizeof r, 0);
+    }
+    zmq_close(s);
+    for (int i = 0; i < CACHE; i++)
+        prepared_unref(pl->cache[i]);
+    return NULL;
+}
+
+struct planner *planner_start(void *zctx, const char *endpoint)
+{
+    struct planner *pl = calloc(1, sizeof *pl);
+    if (!pl)
+        return NULL;
+    pl->zctx = zctx;
+    snprintf(pl->endpoint, sizeof pl->endpoint, "%s", endpoint);
+    if (pthread_create(&pl->thread, NULL, planner_main, pl)) {
+        free(pl);
+        return NULL;
+    }
+    return pl;
+}
+
+void planner_stop(struct planner *pl)
+{
+    if (!pl)
+        return;
+    pthread_join(pl->thread, NULL);
+    free(pl);
+}

@@ -1,0 +1,73 @@
+/* planner.h — the planner thread: patterns become waves the stage can run, off the control
+ * thread so that a long plan never delays an answer to anyone.
+ *
+ * A request carries everything planning needs (pattern, anchor, start position, options,
+ * calibration) and comes back with either a prepared cut or an error naming the field.
+ * Prepared cuts are immutable and reference-counted: the planner keeps the last few in a
+ * cache, so a cut that repeats a dry run (or an earlier cut from the same place) starts
+ * without planning again.
+ */
+#ifndef FESLAD_PLANNER_H
+#define FESLAD_PLANNER_H
+
+#include "calibration.h"
+#include "config.h"
+
+#include <jansson.h>
+#include <stdatomic.h>
+#include <stdint.h>
+
+/* A planned cut, ready for the motion thread. */
+struct prepared {
+    atomic_int refs;
+    char *key;
+    fesla_pattern *pattern;
+    char *pattern_json;              /* normalised, every default filled in */
+    double anchor[3];                /* stage setpoint that puts the sample origin in focus */
+    double from[3];                  /* sample frame: where the plan starts and ends */
+    struct calibration cal;
+    fesla_plan_options opt;
+    size_t n;                        /* samples at opt.rate_hz */
+    double (*pos)[3];                /* stage setpoints */
+    double (*pred)[3];               /* predicted actual stage position (the plan's model) */
+    uint8_t *lines;                  /* FESLA_LINE_* */
+    int64_t gated;                   /* samples with the gate on */
+    double first_gate_s, last_gate_s;
+    double tolerance_um;
+    char raster[32], shaper[16];
+    json_t *summary;                 /* fesla-plan's summary, if evaluated (dry runs) */
+};
+
+void prepared_ref(struct prepared *p);
+void prepared_unref(struct prepared *p);
+
+enum plan_kind { PLAN_DRY_RUN, PLAN_FOR_CUT };
+
+struct plan_request {
+    uint64_t token;                  /* the control thread's */
+    int kind;
+    int detail;                      /* dry run: add the path and the predicted pulses */
+    fesla_pattern *pattern;          /* owned by the request */
+    fesla_plan_options opt;          /* anchor, from, rotation, rates, delays, budget */
+    fesla_model model;
+    struct calibration cal;
+    struct safety_cfg safety;
+    int shutter_line;
+    /* out */
+    int ok;
+    char code[24];                   /* API error code when !ok */
+    char field[128], message[480];
+    struct prepared *prep;
+    json_t *detail_json;
+    int cached;
+    double plan_ms;
+};
+
+struct planner;
+
+/* Starts the thread; requests arrive and return as pointers on an inproc PAIR at endpoint. */
+struct planner *planner_start(void *zctx, const char *endpoint);
+void planner_stop(struct planner *p);
+void plan_request_free(struct plan_request *r);
+
+#endif

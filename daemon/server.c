@@ -1,0 +1,332 @@
+/* server.c — the ZeroMQ side of the API (DESIGN §7): sockets, framing, replies, events.
+ *
+ * Commands arrive on a ROUTER: [identity, (empty,) payload] from DEALER or REQ clients. One
+ * JSON frame per request; anything else (several frames, no frame, too large, not JSON, not
+ * an object, no cmd) gets a bad_request reply, never silence and never a stall. Every send is
+ * non-blocking: a client that does not read its replies, or a subscriber that falls behind,
+ * loses messages (ROUTER and PUB drop at their high-water mark) and slows down nobody.
+ */
+#include "feslad.h"
+
+#include "log.h"
+
+#include <errno.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <unistd.h>
+#include <zmq.h>
+
+#define MAX_FRAMES 8
+
+static int is_local(const char *ep)
+{
+    if (!strncmp(ep, "ipc://", 6) || !strncmp(ep, "inproc://", 9))
+        return 1;
+    if (strncmp(ep, "tcp://", 6))
+        return 0;
+    const char *h = ep + 6;
+    return !strncmp(h, "127.", 4) || !strncmp(h, "localhost:", 10) || !strncmp(h, "[::1]:", 6);
+}
+
+/* An ipc endpoint's directory must exist, and a live daemon on it must not be displaced
+ * (libzmq would silently take the path over). A stale socket file is fine. */
+static int prepare_ipc(const char *ep, char *err, size_t n)
+{
+    if (strncmp(ep, "ipc://", 6) || ep[6] == '@')
+        return 0;
+    const char *path = ep + 6;
+    char dir[512];
+    snprintf(dir, sizeof dir, "%s", path);
+    for (char *p = dir + 1; *p; p++)
+        if (*p == '/') {
+            *p = 0;
+            if (mkdir(dir, 0770) && errno != EEXIST) {
+                snprintf(err, n, "%s: cannot create %s: %s", ep, dir, strerror(errno));
+                return -1;
+            }
+            *p = '/';
+        }
+    struct sockaddr_un sa = {.sun_family = AF_UNIX};
+    if (strlen(path) >= sizeof sa.sun_path) {
+        snprintf(err, n, "%s: path longer than %zu characters", ep, sizeof sa.sun_path - 1);
+        return -1;
+    }
+    strcpy(sa.sun_path, path);
+    int fd = socket(AF_UNIX, SOCK_STREAM, 0);
+    if (fd >= 0) {
+        int live = connect(fd, (struct sockaddr *)&sa, sizeof sa) == 0;
+        close(fd);
+        if (live) {
+            snprintf(err, n, "%s: another process is serving this endpoint (another feslad?)", ep);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+static void *open_socket(struct daemon *d, int type, const char *ep, char *err, size_t n)
+{
+    if (!is_local(ep) && !d->have_auth && !d->cfg.daemon.allow_remote) {
+        snprintf(err, n,
+                 "%s: not a local endpoint; set [daemon] auth = curve (or allow_remote = true) "
+                 "to serve the network",
+                 ep);
+        return NULL;
+    }
+    if (prepare_ipc(ep, err, n))
+        return NULL;
+    void *s = zmq_socket(d->zctx, type);
+    int linger = 0, hwm = 1000, one = 1;
+    int64_t maxmsg = 64 * 1024 * 1024; /* libzmq drops the peer beyond this; we reply below it */
+    zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
+    zmq_setsockopt(s, ZMQ_SNDHWM, &hwm, sizeof hwm);
+    zmq_setsockopt(s, ZMQ_MAXMSGSIZE, &maxmsg, sizeof maxmsg);
+    if (type == ZMQ_PUB)
+        zmq_setsockopt(s, ZMQ_XPUB_NODROP, &(int){0}, sizeof(int));
+    if (d->have_auth) {
+        zmq_setsockopt(s, ZMQ_CURVE_SERVER, &one, sizeof one);
+        zmq_setsockopt(s, ZMQ_CURVE_SECRETKEY, d->auth.server_secret, 40);
+        zmq_setsockopt(s, ZMQ_ZAP_DOMAIN, "fesla", 5);
+    }
+    if (zmq_bind(s, ep)) {
+        snprintf(err, n, "%s: cannot bind: %s", ep, zmq_strerror(zmq_errno()));
+        zmq_close(s);
+        return NULL;
+    }
+    return s;
+}
+
+int server_open(struct daemon *d, char *err, size_t n)
+{
+    if (d->cfg.daemon.auth == 1) {
+        if (auth_load(&d->auth, d->cfg.daemon.server_key, d->cfg.daemon.clients, err, n))
+            return -1;
+        d->have_auth = 1;
+        /* the handler first: no socket may accept a connection before it can be asked */
+        d->zap = zmq_socket(d->zctx, ZMQ_REP);
+        if (zmq_bind(d->zap, "inproc://zeromq.zap.01")) {
+            snprintf(err, n, "ZAP handler: %s", zmq_strerror(zmq_errno()));
+            return -1;
+        }
+    }
+    if (!(d->cmd = open_socket(d, ZMQ_ROUTER, d->cfg.daemon.command, err, n)))
+        return -1;
+    if (!(d->pub = open_socket(d, ZMQ_PUB, d->cfg.daemon.events, err, n)))
+        return -1;
+    log_info("serving commands on %s, events on %s%s", d->cfg.daemon.command, d->cfg.daemon.events,
+             d->have_auth ? " (CURVE)" : "");
+    return 0;
+}
+
+void server_close(struct daemon *d)
+{
+    if (d->cmd)
+        zmq_close(d->cmd);
+    if (d->pub)
+        zmq_close(d->pub);
+    if (d->zap)
+        zmq_close(d->zap);
+    d->cmd = d->pub = d->zap = NULL;
+    if (d->have_auth)
+        auth_free(&d->auth);
+}
+
+void request_release(struct request *r)
+{
+    json_decref(r->id);
+    json_decref(r->root);
+    r->id = r->root = NULL;
+    r->args = NULL;
+    r->cmd = NULL;
+}
+
+/* What a reply needs later: the route back and the id (not the request's body). */
+void request_keep(struct request *dst, const struct request *src)
+{
+    memcpy(dst->ident, src->ident, src->ident_len);
+    dst->ident_len = src->ident_len;
+    dst->delim = src->delim;
+    dst->id = json_incref(src->id);
+    dst->role = src->role;
+    dst->received_ns = src->received_ns;
+    dst->root = NULL, dst->args = NULL, dst->cmd = NULL;
+}
+
+static void send_reply(struct daemon *d, const struct request *r, json_t *msg)
+{
+    char *text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
+    json_decref(msg);
+    if (!text)
+        return;
+    /* ROUTER without ROUTER_MANDATORY drops what it cannot route: a vanished client */
+    zmq_send(d->cmd, r->ident, r->ident_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    if (r->delim)
+        zmq_send(d->cmd, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    zmq_send(d->cmd, text, strlen(text), ZMQ_DONTWAIT);
+    free(text);
+}
+
+void reply_ok(struct daemon *d, const struct request *r, json_t *result)
+{
+    send_reply(d, r, json_pack("{sOsbso}", "id", r->id ? r->id : json_null(), "ok", 1, "result",
+                               result ? result : json_object()));
+}
+
+void reply_error(struct daemon *d, const struct request *r, const char *code, const char *field,
+                 const char *fmt, ...)
+{
+    char msg[640];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    json_t *e = json_pack("{ssss}", "code", code, "message", msg);
+    if (!e) /* a message that is not valid UTF-8 (it quotes the client's bytes) */
+        e = json_pack("{ssss}", "code", code, "message", "(message not printable)");
+    if (field && *field)
+        json_object_set_new(e, "field", json_string(field));
+    send_reply(d, r, json_pack("{sOsbso}", "id", r->id ? r->id : json_null(), "ok", 0, "error", e));
+    if (strcmp(code, "bad_request"))
+        log_debug("%s: %s: %s", r->cmd ? r->cmd : "?", code, msg);
+}
+
+void publish(struct daemon *d, const char *topic, json_t *ev)
+{
+    if (!ev)
+        return;
+    json_object_set_new(ev, "seq", json_integer((json_int_t)++d->seq));
+    json_object_set_new(ev, "t", json_real(unix_ns() * 1e-9));
+    char *text = json_dumps(ev, JSON_COMPACT | JSON_ENSURE_ASCII);
+    json_decref(ev);
+    if (!text)
+        return;
+    zmq_send(d->pub, topic, strlen(topic), ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    zmq_send(d->pub, text, strlen(text), ZMQ_DONTWAIT);
+    free(text);
+}
+
+/* Printable excerpt of a client's bytes for an error message. */
+static void excerpt(const void *data, size_t len, char *out, size_t n)
+{
+    const unsigned char *p = data;
+    size_t k = 0;
+    for (size_t i = 0; i < len && k + 5 < n && i < 40; i++)
+        k += (size_t)snprintf(out + k, n - k, p[i] >= 32 && p[i] < 127 && p[i] != '"' && p[i] != '\\' ? "%c" : "\\x%02x", p[i]);
+    if (len > 40 && k + 4 < n)
+        strcpy(out + k, "...");
+    else
+        out[k] = 0;
+}
+
+void server_handle_command(struct daemon *d)
+{
+    zmq_msg_t f[MAX_FRAMES];
+    int nf = 0, more = 1, extra = 0;
+    while (more) {
+        zmq_msg_t *m = nf < MAX_FRAMES ? &f[nf] : NULL, scratch;
+        if (!m)
+            m = &scratch;
+        zmq_msg_init(m);
+        if (zmq_msg_recv(m, d->cmd, ZMQ_DONTWAIT) < 0) {
+            zmq_msg_close(m);
+            break;
+        }
+        more = zmq_msg_more(m);
+        if (m == &scratch) {
+            extra++;
+            zmq_msg_close(m);
+        } else {
+            nf++;
+        }
+    }
+    if (nf == 0)
+        return;
+    d->requests++;
+    struct request r = {0};
+    r.received_ns = mono_ns();
+    r.ident_len = zmq_msg_size(&f[0]) < sizeof r.ident ? zmq_msg_size(&f[0]) : sizeof r.ident;
+    memcpy(r.ident, zmq_msg_data(&f[0]), r.ident_len);
+    int first = 1;
+    if (nf >= 3 && zmq_msg_size(&f[1]) == 0) { /* REQ envelope */
+        r.delim = 1;
+        first = 2;
+    }
+    int payloads = nf - first + extra;
+    r.role = ROLE_OPERATOR;
+    if (d->have_auth && nf > first) {
+        const char *uid = zmq_msg_gets(&f[first], "User-Id");
+        r.role = uid && !strcmp(uid, "operator") ? ROLE_OPERATOR : ROLE_OBSERVER;
+    }
+    if (payloads != 1) {
+        d->bad_requests++;
+        reply_error(d, &r, "bad_request", NULL,
+                    "a request is one frame of JSON (got %d frames after the envelope)", payloads);
+        goto out;
+    }
+    size_t len = zmq_msg_size(&f[first]);
+    const char *data = zmq_msg_data(&f[first]);
+    if ((int64_t)len > d->cfg.daemon.max_request_bytes) {
+        d->bad_requests++;
+        reply_error(d, &r, "bad_request", NULL,
+                    "request of %zu bytes exceeds the limit of %lld bytes ([daemon] "
+                    "max_request_bytes)",
+                    len, (long long)d->cfg.daemon.max_request_bytes);
+        goto out;
+    }
+    json_error_t je;
+    r.root = json_loadb(data, len, 0, &je);
+    if (!r.root) {
+        char ex[200];
+        excerpt(data, len, ex, sizeof ex);
+        d->bad_requests++;
+        reply_error(d, &r, "bad_request", NULL, "not JSON: %s at byte %d (got \"%s\")", je.text,
+                    je.position, ex);
+        goto out;
+    }
+    if (!json_is_object(r.root)) {
+        d->bad_requests++;
+        reply_error(d, &r, "bad_request", NULL, "a request must be a JSON object");
+        goto out;
+    }
+    json_t *id = json_object_get(r.root, "id");
+    r.id = json_incref(id);
+    json_t *cmd = json_object_get(r.root, "cmd");
+    if (!json_is_string(cmd)) {
+        d->bad_requests++;
+        reply_error(d, &r, "bad_request", "cmd", cmd ? "cmd: must be a string" : "cmd: missing");
+        goto out;
+    }
+    r.cmd = json_string_value(cmd);
+    json_t *args = json_object_get(r.root, "args");
+    if (args && !json_is_object(args) && !json_is_null(args)) {
+        reply_error(d, &r, "invalid_argument", "args", "args: must be an object");
+        goto out;
+    }
+    const char *key;
+    json_t *v;
+    json_object_foreach(r.root, key, v) /* a misspelt member is a client bug worth naming */
+    {
+        (void)v;
+        if (strcmp(key, "id") && strcmp(key, "cmd") && strcmp(key, "args")) {
+            d->bad_requests++;
+            reply_error(d, &r, "bad_request", key,
+                        "%s: unknown member of a request (known: id, cmd, args)", key);
+            goto out;
+        }
+    }
+    if (!args || json_is_null(args)) {
+        json_object_set_new(r.root, "args", json_object());
+        args = json_object_get(r.root, "args");
+    }
+    r.args = args;
+    api_dispatch(d, &r);
+out:
+    request_release(&r);
+    for (int i = 0; i < nf; i++)
+        zmq_msg_close(&f[i]);
+}

@@ -1,0 +1,120 @@
+/* supervisor.c — the safety rules of DESIGN §6 as they touch the control thread.
+ *
+ *  1. The beam reaches the sample only during a plan's gated samples, while armed, with no
+ *     fault: a cut starts only armed and fault-free (api.c), the picker follows the stage's
+ *     gate line only while a cut runs (motion.c), and everything below stops it.
+ *  2. Any fault, abort, lost device or exit closes the picker and the shutter first, then
+ *     reports; a fault stays until fault.clear finds its cause gone.
+ *  3. Arming expires: checked here every loop and by the executor itself.
+ *  4. Dwell and following errors are caught by the executor from the stage's own record.
+ */
+#include "feslad.h"
+
+#include "fesla-driver-util.h"
+#include "log.h"
+
+#include <stdio.h>
+#include <string.h>
+
+const char *supervisor_state(const struct daemon *d)
+{
+    if (d->fault)
+        return "fault";
+    if (d->job && d->job->kind == JOB_CUT)
+        return "cutting";
+    for (const struct pending *p = d->pending; p; p = p->next)
+        if (p->kind == PENDING_CUT_PLAN)
+            return "cutting";
+    if (d->job && d->job->kind == JOB_MOVE)
+        return "moving";
+    return "idle";
+}
+
+double supervisor_arm_remaining(const struct daemon *d)
+{
+    if (!d->armed_until_ns)
+        return 0;
+    double r = (d->armed_until_ns - mono_ns()) * 1e-9;
+    return r > 0 ? r : 0;
+}
+
+void supervisor_publish_state(struct daemon *d, const char *reason)
+{
+    const char *st = supervisor_state(d);
+    int armed = d->armed_until_ns != 0;
+    if (!reason && !strcmp(st, d->last_state) && armed == d->last_armed)
+        return;
+    snprintf(d->last_state, sizeof d->last_state, "%s", st);
+    d->last_armed = armed;
+    json_t *ev = json_pack("{sssbsf}", "state", st, "armed", armed, "arm_remaining_s",
+                           supervisor_arm_remaining(d));
+    if (reason)
+        json_object_set_new(ev, "reason", json_string(reason));
+    publish(d, "state", ev);
+}
+
+void supervisor_abort(struct daemon *d, int reason)
+{
+    if (d->job) { /* the moment of the decision, for the record */
+        long long zero = 0;
+        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, mono_ns());
+    }
+    /* the light first, from this thread, without waiting for the motion thread */
+    instrument_beam_safe(&d->in);
+    if (d->job) {
+        atomic_store(&d->job->abort, reason);
+        if (d->job->kind == JOB_CUT || d->job->kind == JOB_MOVE)
+            d->in.stage->ops->safe(d->in.stage);
+    }
+    for (struct pending *p = d->pending; p; p = p->next)
+        if (p->kind == PENDING_CUT_PLAN)
+            p->aborted = reason;
+}
+
+void supervisor_fault(struct daemon *d, int code, const char *message)
+{
+    supervisor_abort(d, ABORT_FAULT);
+    atomic_store(&d->motion.fault, 1);
+    if (d->fault)
+        return; /* the first cause is the one to report */
+    d->fault = 1;
+    d->fault_code = code;
+    snprintf(d->fault_msg, sizeof d->fault_msg, "%s", message);
+    d->fault_t_unix_ns = unix_ns();
+    d->armed_until_ns = 0;
+    atomic_store(&d->motion.armed_until_ns, 0);
+    log_error("fault: %s (beam safe; fault.clear once the cause is gone)", message);
+    publish(d, "fault", json_pack("{sssssb}", "code", fesla_status_name(code), "message", message,
+                                  "active", 1));
+    supervisor_publish_state(d, message);
+}
+
+void supervisor_arm(struct daemon *d, double seconds)
+{
+    d->armed_until_ns = mono_ns() + (int64_t)(seconds * 1e9);
+    atomic_store(&d->motion.armed_until_ns, d->armed_until_ns);
+    log_info("armed for %.3g s", seconds);
+    supervisor_publish_state(d, "armed");
+}
+
+void supervisor_disarm(struct daemon *d, int reason)
+{
+    if (!d->armed_until_ns)
+        return;
+    d->armed_until_ns = 0;
+    atomic_store(&d->motion.armed_until_ns, 0);
+    if (d->job && d->job->kind == JOB_CUT)
+        supervisor_abort(d, reason);
+    for (struct pending *p = d->pending; p; p = p->next)
+        if (p->kind == PENDING_CUT_PLAN)
+            p->aborted = reason;
+    log_info("%s", reason == ABORT_EXPIRED ? "arming expired" : "disarmed");
+    supervisor_publish_state(d, reason == ABORT_EXPIRED ? "arming expired" : "disarmed");
+}
+
+void supervisor_tick(struct daemon *d)
+{
+    if (d->armed_until_ns && mono_ns() >= d->armed_until_ns)
+        supervisor_disarm(d, ABORT_EXPIRED);
+    supervisor_publish_state(d, NULL);
+}

@@ -1,0 +1,10 @@
+# Daemon: its command line and configuration, and the pieces that do the arithmetic of a cut
+# (pulse reconstruction, calibration) tested on their own.
+daemon_inc = include_directories('../../daemon')
+test('delivery', executable('test-delivery', 'test-delivery.c',
+    '../../daemon/delivery.c', '../../daemon/calibration.c',
+    include_directories: daemon_inc,
+    dependencies: [patterns_dep, driver_util_dep, jansson, cmocka]),
+  suite: 'daemon', env: test_env)
+test('feslad-cli', python, args: files('test_cli.py'), suite: 'daemon', env: test_env,
+  depends: [feslad, sim_module], timeout: 120)

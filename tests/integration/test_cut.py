@@ -1,0 +1,200 @@
+"""test_cut — cuts on a real feslad --sim, and the safety supervisor under attack.
+
+What a cut reports is checked against what the sim's picker actually delivered; aborts,
+disarming, expired arming and injected driver faults (following error, a lost device, a
+device that stops answering, a stuck shutter) must each leave the beam closed, with the state
+`fault` where DESIGN §6 says so, until fault.clear.
+"""
+import time
+
+from harness import Daemon, events, pattern, run_tests
+
+ANCHOR = {"stage": [100, 100, 100]}
+SERVO = 1 / 20000.0
+GATE_DELAY = 5e-6
+
+
+def sim_config(stage="", shutter="", gate="", safety=""):
+    return ("[stage]\ndriver = sim\nworld = t\n%s\n[shutter]\ndriver = sim\nworld = t\n%s\n"
+            "[gate]\ndriver = sim\nworld = t\n%s\n[camera]\ndriver = sim\nworld = t\n"
+            "[safety]\n%s\n" % (stage, shutter, gate, safety))
+
+
+def test_cut_reports_what_was_cut():
+    with Daemon() as d:
+        sub = d.subscriber(("cut",))
+        d.ok("arm", seconds=10)
+        arc = pattern("arc_front_Tm")
+        plan = d.ok("plan", pattern=arc, anchor=ANCHOR)
+        r = d.ok("cut", pattern=arc, anchor=ANCHOR)
+        assert r["status"] == "done", r
+        # the reconstruction from the stage's trace agrees with the picker's own count
+        assert r["pulses"] == r["pulses_counted"] and abs(r["pulses"] - plan["pulses"]) <= 2, r
+        assert r["err_p99_um"] <= 0.2 and r["err_max_um"] <= 0.2 and r["coverage"] >= 0.999, r
+        assert r["keep_out_hits"] == 0
+        assert abs(r["duration_s"] - plan["duration_s"]) < 1e-9, (r["duration_s"], plan["duration_s"])
+        assert r["planned"]["cached"] is True, r["planned"]
+        assert r["t_end"] - r["t_start"] >= r["duration_s"] * 0.99, r
+        evs = events(sub, timeout=3, until=lambda t, e: e.get("status") == "done")
+        st = [e["status"] for _, e in evs]
+        assert st == ["running", "done"], st
+        assert evs[-1][1]["pulses"] == r["pulses"] and evs[-1][1]["cut_id"] == r["cut_id"]
+        s = d.ok("status")
+        assert s["state"] == "idle" and s["shutter"] == "closed", s
+        assert s["last_cut"]["cut_id"] == r["cut_id"], s
+        assert abs(s["stage_target"]["x"] - 100) < 1e-9, s  # back where it started
+
+
+def test_keep_out_and_pixel_anchor():
+    with Daemon() as d:
+        d.ok("arm", seconds=10)
+        r = d.ok("cut", pattern=pattern("plane_keep_out"), anchor=ANCHOR)
+        assert r["status"] == "done" and r["keep_out_hits"] == 0 and r["pulses"] > 500, r
+        c = d.ok("config.get")["calibration"]
+        u, v = c["focus_pixel"]
+        r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor={"pixel": [u + 20, v - 10]})
+        k = c["um_per_pixel"]
+        assert abs(r["anchor"][0] - (100 - 20 * k)) < 1e-6 and abs(r["anchor"][1] - (100 + 10 * k)) < 1e-6, r
+        assert r["status"] == "done" and r["err_p99_um"] <= 0.2, r
+
+
+def start_long_cut(d):
+    d.ok("arm", seconds=30)
+    d.sock.send_json({"id": 999, "cmd": "cut",
+                      "args": {"pattern": pattern("cylinder_open_y"), "anchor": ANCHOR}})
+    time.sleep(0.25)
+
+
+def cut_reply(d):
+    while True:
+        r = d.recv(timeout=20)
+        if r.get("id") == 999:
+            return r
+
+
+def test_abort_closes_the_beam_within_a_servo_period():
+    with Daemon() as d:
+        start_long_cut(d)
+        other = d.dealer()
+        a = d.call("abort", sock=other)["result"]
+        assert a["aborted"] is True, a
+        r = cut_reply(d)["result"]
+        assert r["status"] == "aborted" and "client" in r["reason"], r
+        last, stop = r["last_pulse_monotonic_ns"], r["abort_monotonic_ns"]
+        assert last <= stop + (SERVO + GATE_DELAY) * 1e9, (last - stop) * 1e-9
+        assert 100 < r["pulses"] < 8000 and r["pulses"] == r["pulses_counted"], r
+        s = d.ok("status")
+        assert s["shutter"] == "closed" and s["state"] == "idle" and s["fault"] is None, s
+
+
+def test_disarm_mid_cut():
+    with Daemon() as d:
+        start_long_cut(d)
+        d.call("disarm", sock=d.dealer())
+        r = cut_reply(d)["result"]
+        assert r["status"] == "aborted" and "disarm" in r["reason"], r
+        assert r["last_pulse_monotonic_ns"] <= r["abort_monotonic_ns"] + (SERVO + GATE_DELAY) * 1e9
+        assert d.ok("status")["shutter"] == "closed"
+
+
+def test_arming_expires():
+    with Daemon() as d:
+        sub = d.subscriber(("state",))
+        d.ok("arm", seconds=0.3)
+        assert d.ok("status")["armed"] is True
+        evs = events(sub, timeout=3, until=lambda t, e: e.get("reason") == "arming expired")
+        assert evs and evs[-1][1]["armed"] is False, evs
+        assert d.ok("status")["armed"] is False
+        d.error("cut", "not_armed", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)
+        # arming that would end during the cut is refused before anything moves
+        d.ok("arm", seconds=0.3)
+        e = d.error("cut", "not_armed", pattern=pattern("cylinder_open_y"), anchor=ANCHOR)
+        assert "arming ends" in e["message"], e
+
+
+def assert_fault_latched(d, word):
+    end = time.time() + 2
+    s = d.ok("status")
+    while s["shutter"] == "open" and time.time() < end:  # the blade takes 1.5 ms to close
+        time.sleep(0.01)
+        s = d.ok("status")
+    assert s["state"] == "fault" and s["fault"] and word in s["fault"]["message"], s
+    assert s["shutter"] in ("closed", "unknown"), s
+    assert s["armed"] is False, s
+    for cmd, args in (("arm", {"seconds": 1}), ("stage.move", {"x": 101}),
+                      ("cut", {"pattern": pattern("arc_front_Tm"), "anchor": ANCHOR})):
+        d.error(cmd, "fault", **args)
+    return s
+
+
+def test_following_error_faults_and_latches():
+    with Daemon(sim_config(stage="fault_following_at_s = 0.03\nfault_following_um = 3")) as d:
+        sub = d.subscriber(("fault", "state"))
+        d.ok("arm", seconds=10)
+        r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)
+        assert r["status"] in ("aborted", "failed"), r
+        # the beam stopped at once: nothing reached the sample after the supervisor acted
+        if "last_pulse_monotonic_ns" in r and "abort_monotonic_ns" in r:
+            assert r["last_pulse_monotonic_ns"] <= r["abort_monotonic_ns"] + (SERVO + GATE_DELAY) * 1e9
+        evs = events(sub, timeout=2, until=lambda t, e: t == "fault")
+        assert any(t == "fault" and e["active"] for t, e in evs), evs
+        assert_fault_latched(d, "cut 1")
+        c = d.ok("fault.clear")
+        assert c["cleared"] is True, c
+        s = d.ok("status")
+        assert s["state"] == "idle" and s["fault"] is None, s
+        d.ok("arm", seconds=1)
+
+
+def test_lost_stage_during_a_cut():
+    with Daemon(sim_config(stage="fault_lost_after_s = 3")) as d:
+        d.ok("arm", seconds=30)
+        while d.ok("status")["uptime_s"] < 2.0:
+            time.sleep(0.02)
+        big = {"type": "plane", "normal": [1, 0, 0], "width": 60, "height": 40}  # about 2.5 s
+        r = d.call("cut", pattern=big, anchor=ANCHOR, timeout=30)
+        assert r["ok"], r
+        r = r["result"]
+        assert r["status"] == "failed" and "lost" in r["reason"], r
+        s = assert_fault_latched(d, "lost")
+        e = d.error("fault.clear", "fault")
+        assert "still" in e["message"], e
+
+
+def test_device_that_stops_answering():
+    with Daemon(sim_config(shutter="fault_timeout_after_s = 1.5\ntimeout_ms = 100")) as d:
+        end = time.time() + 10
+        while time.time() < end and d.ok("status")["state"] != "fault":
+            time.sleep(0.05)
+        assert_fault_latched(d, "shutter")
+
+
+def test_stuck_shutters():
+    with Daemon(sim_config(shutter="fault_stuck = open")) as d:
+        end = time.time() + 5
+        while time.time() < end and d.ok("status")["state"] != "fault":
+            time.sleep(0.05)
+        s = d.ok("status")
+        assert s["state"] == "fault" and "open although" in s["fault"]["message"], s
+    with Daemon(sim_config(shutter="fault_stuck = closed")) as d:
+        d.ok("arm", seconds=10)
+        r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)
+        assert r["status"] == "failed" and "did not open" in r["reason"], r
+        assert r["pulses"] == 0 and r["pulses_counted"] == 0, r
+        assert_fault_latched(d, "did not open")
+
+
+def test_dwell_guard_refuses_plans():
+    with Daemon(sim_config(safety="dwell_speed_um_s = 20000\ndwell_ms = 2")) as d:
+        d.ok("arm", seconds=10)
+        e = d.error("cut", "invalid_argument", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)
+        assert "dwell" in e["message"] and e["field"] == "pattern", e
+        assert d.ok("status")["state"] == "idle"
+
+
+if __name__ == "__main__":
+    run_tests([test_cut_reports_what_was_cut, test_keep_out_and_pixel_anchor,
+               test_abort_closes_the_beam_within_a_servo_period, test_disarm_mid_cut,
+               test_arming_expires, test_following_error_faults_and_latches,
+               test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
+               test_dwell_guard_refuses_plans])
