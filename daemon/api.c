@@ -19,7 +19,7 @@
 
 /* ---- arguments ---------------------------------------------------------------------------- */
 
-static char *quote(const json_t *v, char *buf, size_t n)
+char *api_quote(const json_t *v, char *buf, size_t n)
 {
     char *t = v ? json_dumps(v, JSON_COMPACT | JSON_ENCODE_ANY) : NULL;
     snprintf(buf, n, "%.80s%s", t ? t : "nothing", t && strlen(t) > 80 ? "..." : "");
@@ -27,16 +27,16 @@ static char *quote(const json_t *v, char *buf, size_t n)
     return buf;
 }
 
-static int bad_arg(struct daemon *d, const struct request *r, const char *field, const json_t *v,
+int api_bad_arg(struct daemon *d, const struct request *r, const char *field, const json_t *v,
                    const char *problem)
 {
     char q[96];
     reply_error(d, r, "invalid_argument", field, "%s: %s (got %s)", field, problem,
-                quote(v, q, sizeof q));
+                api_quote(v, q, sizeof q));
     return -1;
 }
 
-static int known_args(struct daemon *d, const struct request *r, const char *const *known)
+int api_known_args(struct daemon *d, const struct request *r, const char *const *known)
 {
     const char *key;
     json_t *v;
@@ -52,14 +52,14 @@ static int known_args(struct daemon *d, const struct request *r, const char *con
                          known[i]);
             char q[96];
             reply_error(d, r, "invalid_argument", key, "%s: unknown argument of %s (known: %s; got %s)",
-                        key, r->cmd, list[0] ? list : "none", quote(v, q, sizeof q));
+                        key, r->cmd, list[0] ? list : "none", api_quote(v, q, sizeof q));
             return -1;
         }
     }
     return 0;
 }
 
-static int get_number(struct daemon *d, const struct request *r, const json_t *obj,
+int api_get_number(struct daemon *d, const struct request *r, const json_t *obj,
                       const char *name, const char *field, double *out, int required, double lo,
                       double hi)
 {
@@ -67,42 +67,42 @@ static int get_number(struct daemon *d, const struct request *r, const json_t *o
     if (!v) {
         if (!required)
             return 0;
-        return bad_arg(d, r, field, v, "required");
+        return api_bad_arg(d, r, field, v, "required");
     }
     if (!json_is_number(v) || !isfinite(json_number_value(v)))
-        return bad_arg(d, r, field, v, "must be a number");
+        return api_bad_arg(d, r, field, v, "must be a number");
     double x = json_number_value(v);
     if (x < lo || x > hi) {
         char p[80];
         snprintf(p, sizeof p, "must be in [%g, %g]", lo, hi);
-        return bad_arg(d, r, field, v, p);
+        return api_bad_arg(d, r, field, v, p);
     }
     *out = x;
     return 1;
 }
 
-static int get_bool(struct daemon *d, const struct request *r, const char *name, int *out)
+int api_get_bool(struct daemon *d, const struct request *r, const char *name, int *out)
 {
     json_t *v = json_object_get(r->args, name);
     if (!v)
         return 0;
     if (!json_is_boolean(v))
-        return bad_arg(d, r, name, v, "must be true or false");
+        return api_bad_arg(d, r, name, v, "must be true or false");
     *out = json_is_true(v);
     return 1;
 }
 
-static int get_vector(struct daemon *d, const struct request *r, const json_t *v, const char *field,
+int api_get_vector(struct daemon *d, const struct request *r, const json_t *v, const char *field,
                       double *out, size_t n)
 {
     char p[64];
     snprintf(p, sizeof p, "must be an array of %zu numbers", n);
     if (!json_is_array(v) || json_array_size(v) != n)
-        return bad_arg(d, r, field, v, p);
+        return api_bad_arg(d, r, field, v, p);
     for (size_t i = 0; i < n; i++) {
         json_t *x = json_array_get(v, i);
         if (!json_is_number(x) || !isfinite(json_number_value(x)))
-            return bad_arg(d, r, field, v, p);
+            return api_bad_arg(d, r, field, v, p);
         out[i] = json_number_value(x);
     }
     return 0;
@@ -112,9 +112,9 @@ static int get_pattern(struct daemon *d, const struct request *r, fesla_pattern 
 {
     json_t *v = json_object_get(r->args, "pattern");
     if (!v)
-        return bad_arg(d, r, "pattern", v, "required (a cut pattern, DESIGN section 3)");
+        return api_bad_arg(d, r, "pattern", v, "required (a cut pattern, DESIGN section 3)");
     if (!json_is_object(v))
-        return bad_arg(d, r, "pattern", v, "must be a JSON object");
+        return api_bad_arg(d, r, "pattern", v, "must be a JSON object");
     char *text = json_dumps(v, JSON_COMPACT);
     fesla_error e;
     *out = text ? fesla_pattern_parse(text, strlen(text), &e) : NULL;
@@ -135,33 +135,33 @@ static int get_anchor(struct daemon *d, const struct request *r, int required, d
     json_t *a = json_object_get(r->args, "anchor");
     if (!a) {
         if (required)
-            return bad_arg(d, r, "anchor", a, "required: {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}");
+            return api_bad_arg(d, r, "anchor", a, "required: {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}");
         memcpy(anchor, d->snap.stage.target_um, 3 * sizeof *anchor);
         return 0;
     }
     json_t *st = json_object_get(a, "stage"), *px = json_object_get(a, "pixel");
     if (!json_is_object(a) || json_object_size(a) != 1 || (!st && !px))
-        return bad_arg(d, r, "anchor", a, "must be {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}");
+        return api_bad_arg(d, r, "anchor", a, "must be {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}");
     if (st)
-        return get_vector(d, r, st, "anchor.stage", anchor, 3);
+        return api_get_vector(d, r, st, "anchor.stage", anchor, 3);
     double uv[2];
-    if (get_vector(d, r, px, "anchor.pixel", uv, 2))
+    if (api_get_vector(d, r, px, "anchor.pixel", uv, 2))
         return -1;
     if (d->cal.um_per_pixel <= 0)
-        return bad_arg(d, r, "anchor.pixel", px,
+        return api_bad_arg(d, r, "anchor.pixel", px,
                        "needs a camera or [calibration] um_per_pixel to map pixels to the stage");
     if (d->in.camera && (uv[0] < 0 || uv[1] < 0 || uv[0] > d->in.camera_info.sensor_width ||
                          uv[1] > d->in.camera_info.sensor_height)) {
         char p[96];
         snprintf(p, sizeof p, "must lie on the %dx%d sensor", d->in.camera_info.sensor_width,
                  d->in.camera_info.sensor_height);
-        return bad_arg(d, r, "anchor.pixel", px, p);
+        return api_bad_arg(d, r, "anchor.pixel", px, p);
     }
     calibration_pixel_anchor(&d->cal, d->snap.stage.target_um, uv[0], uv[1], anchor);
     return 0;
 }
 
-static int need_operator(struct daemon *d, const struct request *r)
+int api_need_operator(struct daemon *d, const struct request *r)
 {
     if (r->role == ROLE_OPERATOR)
         return 0;
@@ -170,7 +170,7 @@ static int need_operator(struct daemon *d, const struct request *r)
     return -1;
 }
 
-static int busy(const struct daemon *d)
+int api_busy(const struct daemon *d)
 {
     if (d->job)
         return 1;
@@ -187,7 +187,7 @@ static int refuse_when_busy_or_fault(struct daemon *d, const struct request *r)
                     d->fault_msg);
         return -1;
     }
-    if (busy(d)) {
+    if (api_busy(d)) {
         reply_error(d, r, "busy", NULL, "%s: the instrument is %s", r->cmd, supervisor_state(d));
         return -1;
     }
@@ -200,7 +200,7 @@ static int refuse_when_busy_or_fault(struct daemon *d, const struct request *r)
 
 /* ---- pending replies ------------------------------------------------------------------------- */
 
-static struct pending *pending_new(struct daemon *d, const struct request *r, int kind)
+struct pending *api_pending_new(struct daemon *d, const struct request *r, int kind)
 {
     struct pending *p = calloc(1, sizeof *p);
     if (!p)
@@ -274,7 +274,27 @@ static struct plan_request *plan_request_for(struct daemon *d, fesla_pattern *pa
     o->max_duration_s = d->cfg.planner.max_duration_s;
     o->shaper = (fesla_shaper)d->cfg.planner.shaper;
     o->speed = d->cfg.planner.speed;
+    char *pj = fesla_pattern_to_json(pat);
+    q->key = pj ? plan_key(q, pj) : NULL;
+    free(pj);
     return q;
+}
+
+/* Send a request to the planner, or answer it from the cache at once. */
+static void plan_or_reuse(struct daemon *d, struct plan_request *q)
+{
+    struct prepared *hit = plan_cache_find(&d->plans, q->key);
+    if (hit && (q->kind == PLAN_FOR_CUT || hit->summary)) {
+        prepared_ref(hit);
+        q->prep = hit;
+        if (!q->detail) {
+            q->ok = 1;
+            q->cached = 1;
+            api_plan_done(d, q);
+            return;
+        }
+    }
+    send_ptr(d->planner_sock, q);
 }
 
 static json_t *vec3(const double v[3]) { return json_pack("[fff]", v[0], v[1], v[2]); }
@@ -294,7 +314,7 @@ static void cmd_plan(struct daemon *d, struct request *r)
     int detail = 0;
     double anchor[3];
     fesla_pattern *pat;
-    if (known_args(d, r, known) || get_bool(d, r, "detail", &detail) < 0 || get_pattern(d, r, &pat))
+    if (api_known_args(d, r, known) || api_get_bool(d, r, "detail", &detail) < 0 || get_pattern(d, r, &pat))
         return;
     if (!d->have_snap || get_anchor(d, r, 0, anchor)) {
         if (!d->have_snap)
@@ -303,7 +323,7 @@ static void cmd_plan(struct daemon *d, struct request *r)
         return;
     }
     struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_DRY_RUN);
-    struct pending *p = q ? pending_new(d, r, PENDING_PLAN) : NULL;
+    struct pending *p = q ? api_pending_new(d, r, PENDING_PLAN) : NULL;
     if (!p) {
         plan_request_free(q);
         reply_error(d, r, "internal", NULL, "plan: out of memory");
@@ -311,7 +331,7 @@ static void cmd_plan(struct daemon *d, struct request *r)
     }
     q->detail = detail;
     q->token = p->token;
-    send_ptr(d->planner_sock, q);
+    plan_or_reuse(d, q);
 }
 
 /* ---- cuts ------------------------------------------------------------------------------------- */
@@ -365,7 +385,7 @@ static void cmd_cut(struct daemon *d, struct request *r)
     int wait = 1;
     double anchor[3];
     fesla_pattern *pat = NULL;
-    if (need_operator(d, r) || known_args(d, r, known) || get_bool(d, r, "wait", &wait) < 0)
+    if (api_need_operator(d, r) || api_known_args(d, r, known) || api_get_bool(d, r, "wait", &wait) < 0)
         return;
     if (refuse_when_busy_or_fault(d, r))
         return;
@@ -380,7 +400,7 @@ static void cmd_cut(struct daemon *d, struct request *r)
         return;
     }
     struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_FOR_CUT);
-    struct pending *p = q ? pending_new(d, r, PENDING_CUT_PLAN) : NULL;
+    struct pending *p = q ? api_pending_new(d, r, PENDING_CUT_PLAN) : NULL;
     if (!p) {
         plan_request_free(q);
         reply_error(d, r, "internal", NULL, "cut: out of memory");
@@ -389,8 +409,8 @@ static void cmd_cut(struct daemon *d, struct request *r)
     p->wait = wait;
     p->cut_id = ++d->next_cut_id;
     q->token = p->token;
-    send_ptr(d->planner_sock, q);
     supervisor_publish_state(d, NULL);
+    plan_or_reuse(d, q);
 }
 
 /* The planner is back with a plan for a cut: run it if nothing changed meanwhile. */
@@ -455,6 +475,8 @@ static void start_cut(struct daemon *d, struct pending *p, struct plan_request *
 
 void api_plan_done(struct daemon *d, struct plan_request *q)
 {
+    if (q->ok && q->prep)
+        plan_cache_put(&d->plans, q->prep);
     struct pending *p = pending_find(d, q->token);
     if (!p) {
         plan_request_free(q);
@@ -486,6 +508,7 @@ void api_plan_done(struct daemon *d, struct plan_request *q)
 
 void api_cut_started(struct daemon *d, struct job *j)
 {
+    session_cut_started(d, j);
     publish(d, "cut", json_pack("{sIsssfsf}", "cut_id", (json_int_t)j->cut_id, "status",
                                 "running", "t_start", j->t_start_unix_ns * 1e-9, "latency_ms",
                                 (j->t_start_ns - j->received_ns) * 1e-6));
@@ -499,6 +522,7 @@ void api_job_done(struct daemon *d, struct job *j)
     struct request *r = p ? &p->req : NULL;
     switch (j->kind) {
     case JOB_MOVE:
+        session_move(d, j, 1);
         if (!r)
             break;
         r->cmd = "stage.move";
@@ -542,6 +566,7 @@ void api_job_done(struct daemon *d, struct job *j)
         json_decref(res);
         if (j->fault && !d->fault)
             supervisor_fault(d, FESLA_E_STATE, j->reason);
+        session_cut_done(d, j);
         break;
     }
     }
@@ -562,7 +587,7 @@ static json_t *devices_json(const struct daemon *d)
 static void cmd_hello(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (known_args(d, r, known))
+    if (api_known_args(d, r, known))
         return;
     reply_ok(d, r, json_pack("{sssssissssso}", "server", "feslad", "version", FESLA_VERSION, "api",
                              FESLA_API_VERSION, "role", role_name(r->role), "auth",
@@ -572,7 +597,7 @@ static void cmd_hello(struct daemon *d, struct request *r)
 static void cmd_status(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (known_args(d, r, known))
+    if (api_known_args(d, r, known))
         return;
     const struct motion_snapshot *s = &d->snap;
     const char *shutter = !d->have_snap || !s->shutter_ok ? "unknown"
@@ -602,14 +627,27 @@ static void cmd_status(struct daemon *d, struct request *r)
             cut = json_pack("{sIss}", "cut_id", (json_int_t)p->cut_id, "status", "planning");
         }
     json_object_set_new(o, "cut", cut);
-    json_object_set_new(o, "last_cut", d->last_cut ? json_incref(d->last_cut) : json_null());
+    json_object_set_new(o, "acquisition", session_status(d));
+    /* the last cut in brief (the whole record came with its reply and its event) */
+    json_t *lc = json_null();
+    if (d->last_cut) {
+        lc = json_object();
+        static const char *keep[] = {"cut_id", "status", "reason", "pulses", "err_p99_um",
+                                     "coverage", "duration_s", "t_end"};
+        for (size_t i = 0; i < sizeof keep / sizeof keep[0]; i++) {
+            json_t *v = json_object_get(d->last_cut, keep[i]);
+            if (v)
+                json_object_set(lc, keep[i], v);
+        }
+    }
+    json_object_set_new(o, "last_cut", lc);
     reply_ok(d, r, o);
 }
 
 static void cmd_config_get(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (known_args(d, r, known))
+    if (api_known_args(d, r, known))
         return;
     json_t *o = json_pack("{sososo}", "config", config_to_json(&d->cfg), "calibration",
                           calibration_to_json(&d->cal), "devices", devices_json(d));
@@ -629,27 +667,27 @@ static void cmd_config_get(struct daemon *d, struct request *r)
 static void cmd_move(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {"x", "y", "z", "wait", NULL};
-    if (need_operator(d, r) || known_args(d, r, known) || refuse_when_busy_or_fault(d, r))
+    if (api_need_operator(d, r) || api_known_args(d, r, known) || refuse_when_busy_or_fault(d, r))
         return;
     double t[3];
     memcpy(t, d->snap.stage.target_um, sizeof t);
     static const char *axes[] = {"x", "y", "z"};
     int given = 0, wait = 1;
     for (int k = 0; k < 3; k++) {
-        int rc = get_number(d, r, r->args, axes[k], axes[k], &t[k], 0, d->in.limits.min_um[k],
+        int rc = api_get_number(d, r, r->args, axes[k], axes[k], &t[k], 0, d->in.limits.min_um[k],
                             d->in.limits.max_um[k]);
         if (rc < 0)
             return;
         given += rc;
     }
-    if (get_bool(d, r, "wait", &wait) < 0)
+    if (api_get_bool(d, r, "wait", &wait) < 0)
         return;
     if (!given) {
         reply_error(d, r, "invalid_argument", "x", "stage.move: give at least one of x, y, z (um, stage frame)");
         return;
     }
     struct job *j = calloc(1, sizeof *j);
-    struct pending *p = j ? pending_new(d, r, PENDING_JOB) : NULL;
+    struct pending *p = j ? api_pending_new(d, r, PENDING_JOB) : NULL;
     if (!p) {
         free(j);
         reply_error(d, r, "internal", NULL, "stage.move: out of memory");
@@ -660,6 +698,7 @@ static void cmd_move(struct daemon *d, struct request *r)
     memcpy(j->target, t, sizeof t);
     j->wait = wait;
     d->job = j;
+    session_move(d, j, 0);
     send_ptr(d->motion_sock, j);
     supervisor_publish_state(d, NULL);
 }
@@ -668,8 +707,8 @@ static void cmd_arm(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {"seconds", NULL};
     double s;
-    if (need_operator(d, r) || known_args(d, r, known) ||
-        get_number(d, r, r->args, "seconds", "seconds", &s, 1, 1e-3, d->cfg.safety.max_arm_s) < 0)
+    if (api_need_operator(d, r) || api_known_args(d, r, known) ||
+        api_get_number(d, r, r->args, "seconds", "seconds", &s, 1, 1e-3, d->cfg.safety.max_arm_s) < 0)
         return;
     if (d->fault) {
         reply_error(d, r, "fault", NULL, "arm: refused in fault (%s); fault.clear first", d->fault_msg);
@@ -682,7 +721,7 @@ static void cmd_arm(struct daemon *d, struct request *r)
 static void cmd_disarm(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (need_operator(d, r) || known_args(d, r, known))
+    if (api_need_operator(d, r) || api_known_args(d, r, known))
         return;
     int was = d->armed_until_ns != 0;
     supervisor_disarm(d, ABORT_DISARMED);
@@ -692,7 +731,7 @@ static void cmd_disarm(struct daemon *d, struct request *r)
 static void cmd_abort(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (need_operator(d, r) || known_args(d, r, known))
+    if (api_need_operator(d, r) || api_known_args(d, r, known))
         return;
     json_t *res = json_pack("{sb}", "aborted", 0);
     if (d->job && d->job->kind != JOB_CLEAR_FAULT) {
@@ -713,7 +752,7 @@ static void cmd_abort(struct daemon *d, struct request *r)
 static void cmd_fault_clear(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (need_operator(d, r) || known_args(d, r, known))
+    if (api_need_operator(d, r) || api_known_args(d, r, known))
         return;
     if (!d->fault) {
         reply_ok(d, r, json_pack("{sbss}", "cleared", 0, "message", "no fault"));
@@ -724,7 +763,7 @@ static void cmd_fault_clear(struct daemon *d, struct request *r)
         return;
     }
     struct job *j = calloc(1, sizeof *j);
-    struct pending *p = j ? pending_new(d, r, PENDING_JOB) : NULL;
+    struct pending *p = j ? api_pending_new(d, r, PENDING_JOB) : NULL;
     if (!p) {
         free(j);
         reply_error(d, r, "internal", NULL, "fault.clear: out of memory");
@@ -752,6 +791,8 @@ static const struct command {
     {"cut", cmd_cut},               /* operator: plan and execute a cut */
     {"abort", cmd_abort},           /* operator: stop the beam and the motion now */
     {"fault.clear", cmd_fault_clear}, /* operator: leave fault once its cause is gone */
+    {"acquire.start", cmd_acquire_start}, /* operator: stream frames to a run file */
+    {"acquire.stop", cmd_acquire_stop},   /* operator: finish it (replies once it is closed) */
 };
 
 void api_dispatch(struct daemon *d, struct request *r)
@@ -768,6 +809,6 @@ void api_dispatch(struct daemon *d, struct request *r)
     char q[96];
     json_t *c = json_string(r->cmd);
     reply_error(d, r, "unknown_command", "cmd", "cmd: no such command (got %s; known: %s)",
-                quote(c, q, sizeof q), list);
+                api_quote(c, q, sizeof q), list);
     json_decref(c);
 }

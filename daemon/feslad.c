@@ -17,11 +17,13 @@
 
 #include <errno.h>
 #include <getopt.h>
+#include <hdf5.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <sys/resource.h>
 #include <sys/signalfd.h>
 #include <systemd/sd-daemon.h>
 #include <unistd.h>
@@ -159,12 +161,15 @@ static void loop(struct daemon *d)
     int64_t next_wd = 0, next_status = 0;
     char last_status[64] = "";
     while (!d->stopping) {
-        zmq_pollitem_t it[5] = {
-            {d->cmd, 0, ZMQ_POLLIN, 0},         {d->motion_sock, 0, ZMQ_POLLIN, 0},
+        zmq_pollitem_t it[6] = {
+            {d->cmd, 0, ZMQ_POLLIN, 0},          {d->motion_sock, 0, ZMQ_POLLIN, 0},
             {d->planner_sock, 0, ZMQ_POLLIN, 0}, {NULL, d->sigfd, ZMQ_POLLIN, 0},
-            {d->zap, 0, ZMQ_POLLIN, 0},
         };
-        int n = d->zap ? 5 : 4;
+        int n = 4;
+        if (d->zap)
+            it[n++] = (zmq_pollitem_t){d->zap, 0, ZMQ_POLLIN, 0};
+        if (d->acq_sock)
+            it[n++] = (zmq_pollitem_t){d->acq_sock, 0, ZMQ_POLLIN, 0};
         if (zmq_poll(it, n, 10) < 0 && zmq_errno() != EINTR)
             break;
         if (it[3].revents & ZMQ_POLLIN) {
@@ -174,8 +179,14 @@ static void loop(struct daemon *d)
                 d->stopping = 1;
             }
         }
-        if (n == 5 && (it[4].revents & ZMQ_POLLIN))
-            auth_handle(&d->auth, d->zap);
+        for (int i = 4; i < n; i++) {
+            if (!(it[i].revents & ZMQ_POLLIN))
+                continue;
+            if (it[i].socket == d->zap)
+                auth_handle(&d->auth, d->zap);
+            else
+                session_on_writer(d);
+        }
         if (it[1].revents & ZMQ_POLLIN)
             on_motion(d);
         if (it[2].revents & ZMQ_POLLIN)
@@ -190,6 +201,7 @@ static void loop(struct daemon *d)
             server_handle_command(d);
         }
         supervisor_tick(d);
+        session_tick(d);
         drain_log(d);
         int64_t now = mono_ns();
         /* the watchdog is petted only by a loop whose motion thread is alive */
@@ -215,7 +227,8 @@ static void shutdown_daemon(struct daemon *d)
 {
     sd_notify(0, "STOPPING=1");
     supervisor_abort(d, ABORT_EXIT);
-    instrument_safe(&d->in);
+    instrument_beam_safe(&d->in);
+    d->in.stage->ops->safe(d->in.stage);
     int64_t until = mono_ns() + 3000000000LL;
     while (d->job && mono_ns() < until) {
         zmq_pollitem_t it = {d->motion_sock, 0, ZMQ_POLLIN, 0};
@@ -224,6 +237,7 @@ static void shutdown_daemon(struct daemon *d)
     }
     if (d->job)
         log_error("the motion thread did not finish its job in 3 s; leaving anyway (beam safe)");
+    session_shutdown(d); /* the run file is closed with everything up to now */
     motion_stop(&d->motion);
     on_motion(d);
     const void *stop = NULL;
@@ -232,14 +246,28 @@ static void shutdown_daemon(struct daemon *d)
     on_planner(d);
     while (d->pending)
         pending_drop(d, d->pending);
+    plan_cache_free(&d->plans);
     json_decref(d->last_cut);
     server_close(d);
     zmq_close(d->motion_sock);
     zmq_close(d->planner_sock);
+    if (d->acq_sock)
+        zmq_close(d->acq_sock);
     instrument_close(&d->in);
     zmq_ctx_term(d->zctx);
     config_free(&d->cfg);
     log_info("stopped");
+}
+
+/* The control thread answers clients and stops the beam on abort: on a busy machine it should
+ * not wait behind the camera and the writer for a CPU. A higher weight (nice -10), not real
+ * time: it parses whatever clients send, and a real-time thread that spins stops the box. */
+static void raise_control_priority(void)
+{
+    if (setpriority(PRIO_PROCESS, (id_t)gettid(), -10))
+        log_info("control thread: normal priority (%s)", strerror(errno));
+    else
+        log_info("control thread: nice -10");
 }
 
 static void lock_memory(const struct daemon *d)
@@ -294,6 +322,10 @@ int main(int argc, char **argv)
     if (optind != argc || (config && sim))
         return usage(stderr, 2);
     log_init(verbose);
+    /* HDF5 is told before anything else not to close files itself at exit: after a write
+     * error its own cleanup crashes on the file it failed to close, and a file left open is
+     * readable after `h5clear -s` anyway */
+    H5dont_atexit();
     static struct daemon D;
     struct daemon *d = &D;
     const char *dir = plugins ? plugins : fesla_default_plugin_dir();
@@ -334,6 +366,7 @@ int main(int argc, char **argv)
     sigaddset(&mask, SIGHUP);
     pthread_sigmask(SIG_BLOCK, &mask, NULL);
     signal(SIGPIPE, SIG_IGN);
+    signal(SIGXFSZ, SIG_IGN); /* a file-size limit is a write error to report, not a crash */
     d->sigfd = signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
     d->started_ns = mono_ns();
     log_info("feslad %s starting (%s)", FESLA_VERSION, d->cfg.source);
@@ -364,6 +397,7 @@ int main(int argc, char **argv)
         shutdown_daemon(d);
         return 1;
     }
+    raise_control_priority(); /* after the threads started: they keep the default weight */
     sd_notify(0, "READY=1\nSTATUS=idle");
     log_info("ready");
     loop(d);

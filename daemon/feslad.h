@@ -16,6 +16,7 @@
 #ifndef FESLAD_H
 #define FESLAD_H
 
+#include "acquire.h"
 #include "auth.h"
 #include "calibration.h"
 #include "config.h"
@@ -86,8 +87,17 @@ struct daemon {
     int have_snap;
     struct job *job;          /* the job the motion thread is running, NULL if none */
     struct pending *pending;
+    struct plan_cache plans;   /* recent plans, so repeated cuts skip the planner */
     json_t *last_cut;
     unsigned long requests, bad_requests;
+
+    /* the acquisition, if one runs (session.c) */
+    struct acquisition *acq;
+    void *acq_sock;
+    struct pending *acq_stop;   /* an acquire.stop waiting for the file to close */
+    char acq_path[4096];
+    int64_t acq_next_progress, acq_last_bytes, acq_last_t;
+    double acq_mb_s;
 };
 
 /* server.c */
@@ -101,13 +111,40 @@ void publish(struct daemon *d, const char *topic, json_t *event);
 void request_release(struct request *r);
 void request_keep(struct request *dst, const struct request *src);
 
-/* api.c */
+
+/* api.c: the commands, and the argument checks the other command files share (each replies
+ * with invalid_argument naming the field and returns -1 when an argument is bad) */
 void api_dispatch(struct daemon *d, struct request *r);
+char *api_quote(const json_t *v, char *buf, size_t n);
+int api_bad_arg(struct daemon *d, const struct request *r, const char *field, const json_t *v,
+                const char *problem);
+int api_known_args(struct daemon *d, const struct request *r, const char *const *known);
+/* 1 if given and good, 0 if absent (and not required), -1 after replying */
+int api_get_number(struct daemon *d, const struct request *r, const json_t *obj, const char *name,
+                   const char *field, double *out, int required, double lo, double hi);
+int api_get_bool(struct daemon *d, const struct request *r, const char *name, int *out);
+int api_get_vector(struct daemon *d, const struct request *r, const json_t *v, const char *field,
+                   double *out, size_t n);
+int api_need_operator(struct daemon *d, const struct request *r);
+int api_busy(const struct daemon *d);
+struct pending *api_pending_new(struct daemon *d, const struct request *r, int kind);
 void api_plan_done(struct daemon *d, struct plan_request *pr);
 void api_job_done(struct daemon *d, struct job *j);
 void api_cut_started(struct daemon *d, struct job *j);
 struct pending *pending_find(struct daemon *d, uint64_t token);
 void pending_drop(struct daemon *d, struct pending *p);
+
+/* session.c: acquisitions as the control thread sees them */
+void cmd_acquire_start(struct daemon *d, struct request *r);
+void cmd_acquire_stop(struct daemon *d, struct request *r);
+void session_tick(struct daemon *d);
+void session_on_writer(struct daemon *d);
+void session_event(struct daemon *d, const char *topic, const char *json);
+void session_cut_started(struct daemon *d, struct job *j);
+void session_cut_done(struct daemon *d, struct job *j);
+void session_move(struct daemon *d, struct job *j, int done);
+json_t *session_status(struct daemon *d);
+void session_shutdown(struct daemon *d);
 
 /* supervisor.c */
 const char *supervisor_state(const struct daemon *d);

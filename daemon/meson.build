@@ -14,9 +14,16 @@ feslad_src = files(
   'planner.c',
   'motion.c',
   'delivery.c',
+  'session.c',
+  'acquire.c',
+  'store_hdf5.c',
+  'store_tiff.c',
   'log.c',
 )
+hdf5 = dependency('hdf5', language: 'c')
+libtiff = dependency('libtiff-4')
+zlib = dependency('zlib')
 feslad = executable('feslad', feslad_src,
-  dependencies: [loader_dep, patterns_dep, zmq, systemd, jansson, threads, libm],
+  dependencies: [loader_dep, patterns_dep, zmq, systemd, jansson, threads, libm, hdf5, libtiff, zlib],
   c_args: '-DFESLA_VERSION="@0@"'.format(meson.project_version()),
   install: true, install_dir: get_option('sbindir'))

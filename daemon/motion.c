@@ -607,8 +607,7 @@ static void *motion_main(void *arg)
     struct motion *m = arg;
     struct ctx c = {.m = m};
     set_realtime(m);
-    c.sock = zmq_socket(m->zctx, ZMQ_PAIR);
-    zmq_connect(c.sock, m->endpoint);
+    c.sock = m->sock;
     snapshot(&c, 1, NULL);
     while (!atomic_load(&m->quit)) {
         zmq_pollitem_t it = {c.sock, 0, ZMQ_POLLIN, 0};
@@ -663,6 +662,9 @@ int motion_start(struct motion *m, void *zctx, const char *endpoint, struct inst
     atomic_init(&m->heartbeat_ns, mono_ns());
     atomic_init(&m->fault, 0);
     atomic_init(&m->quit, 0);
+    /* connected here, before the thread runs: nothing either side sends is lost */
+    m->sock = zmq_socket(zctx, ZMQ_PAIR);
+    zmq_connect(m->sock, endpoint);
     return pthread_create(&m->thread, NULL, motion_main, m) ? -1 : 0;
 }
 

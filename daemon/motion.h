@@ -79,7 +79,7 @@ struct motion_msg {
 
 struct motion {
     pthread_t thread;
-    void *zctx;
+    void *zctx, *sock;               /* the motion thread's end of the PAIR */
     char endpoint[64];
     struct instrument *in;
     struct safety_cfg safety;

@@ -20,9 +20,8 @@
 
 struct planner {
     pthread_t thread;
-    void *zctx;
+    void *zctx, *sock; /* the planner's end of the PAIR, connected before the thread runs */
     char endpoint[64];
-    struct prepared *cache[CACHE]; /* most recent first; owned by the thread */
 };
 
 void prepared_ref(struct prepared *p) { atomic_fetch_add(&p->refs, 1); }
@@ -45,6 +44,7 @@ void plan_request_free(struct plan_request *r)
 {
     if (!r)
         return;
+    free(r->key);
     fesla_pattern_free(r->pattern);
     prepared_unref(r->prep);
     json_decref(r->detail_json);
@@ -72,7 +72,7 @@ static void fail(struct plan_request *r, const char *code, const char *field, co
 }
 
 /* Everything a plan depends on, as text: equal keys, equal plans. */
-static char *make_key(const struct plan_request *r, const char *pattern_json)
+char *plan_key(const struct plan_request *r, const char *pattern_json)
 {
     const fesla_plan_options *o = &r->opt;
     const fesla_model *m = &r->model;
@@ -99,34 +99,44 @@ static char *make_key(const struct plan_request *r, const char *pattern_json)
     return key;
 }
 
-static struct prepared *cache_find(struct planner *p, const char *key)
+struct prepared *plan_cache_find(struct plan_cache *c, const char *key)
 {
-    for (int i = 0; i < CACHE; i++)
-        if (p->cache[i] && !strcmp(p->cache[i]->key, key)) {
-            struct prepared *hit = p->cache[i];
-            memmove(&p->cache[1], &p->cache[0], i * sizeof p->cache[0]); /* to the front */
-            p->cache[0] = hit;
+    for (int i = 0; key && i < CACHE; i++)
+        if (c->slot[i] && !strcmp(c->slot[i]->key, key)) {
+            struct prepared *hit = c->slot[i];
+            memmove(&c->slot[1], &c->slot[0], i * sizeof c->slot[0]); /* to the front */
+            c->slot[0] = hit;
             return hit;
         }
     return NULL;
 }
 
-static void cache_put(struct planner *p, struct prepared *prep)
+void plan_cache_put(struct plan_cache *c, struct prepared *prep)
 {
+    for (int i = 0; i < CACHE; i++)
+        if (c->slot[i] == prep)
+            return;
     prepared_ref(prep);
-    prepared_unref(p->cache[CACHE - 1]);
-    memmove(&p->cache[1], &p->cache[0], (CACHE - 1) * sizeof p->cache[0]);
-    p->cache[0] = prep;
+    prepared_unref(c->slot[CACHE - 1]);
+    memmove(&c->slot[1], &c->slot[0], (CACHE - 1) * sizeof c->slot[0]);
+    c->slot[0] = prep;
     size_t total = 0;
     for (int i = 0; i < CACHE; i++) {
-        if (!p->cache[i])
+        if (!c->slot[i])
             continue;
-        total += p->cache[i]->n;
+        total += c->slot[i]->n;
         if (i > 0 && total > CACHE_SAMPLES) {
-            prepared_unref(p->cache[i]);
-            p->cache[i] = NULL;
+            prepared_unref(c->slot[i]);
+            c->slot[i] = NULL;
         }
     }
+}
+
+void plan_cache_free(struct plan_cache *c)
+{
+    for (int i = 0; i < CACHE; i++)
+        prepared_unref(c->slot[i]);
+    memset(c, 0, sizeof *c);
 }
 
 /* The laser must never dwell: a stretch of gate-on samples over which the predicted focus
@@ -219,28 +229,24 @@ static json_t *detail_json(const struct plan_request *r, const struct prepared *
     return json_pack("{soso}", "path", path, "pulse_positions", pulses);
 }
 
-static void plan_one(struct planner *pl, struct plan_request *r)
+static void plan_one(struct plan_request *r)
 {
     struct timespec t0;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    char *pj = fesla_pattern_to_json(r->pattern);
-    char *key = pj ? make_key(r, pj) : NULL;
-    if (!key) {
-        free(pj);
-        fail(r, "internal", "", "out of memory");
+    if (r->prep) { /* the control thread had it: only the detail is wanted */
+        r->ok = 1;
+        r->cached = 1;
+        if (r->detail)
+            r->detail_json = detail_json(r, r->prep);
+        r->plan_ms = ms_since(&t0);
         return;
     }
-    struct prepared *hit = cache_find(pl, key);
-    if (hit && (r->kind == PLAN_FOR_CUT || hit->summary)) {
+    char *pj = fesla_pattern_to_json(r->pattern);
+    char *key = r->key ? strdup(r->key) : pj ? plan_key(r, pj) : NULL;
+    if (!pj || !key) {
         free(pj);
         free(key);
-        prepared_ref(hit);
-        r->prep = hit;
-        r->cached = 1;
-        r->ok = 1;
-        if (r->detail)
-            r->detail_json = detail_json(r, hit);
-        r->plan_ms = ms_since(&t0);
+        fail(r, "internal", "", "out of memory");
         return;
     }
     fesla_error e;
@@ -314,7 +320,6 @@ static void plan_one(struct planner *pl, struct plan_request *r)
     if (r->kind == PLAN_DRY_RUN)
         pp->summary = summary_json(plan, pp);
     fesla_plan_free(plan);
-    cache_put(pl, pp);
     r->prep = pp;
     r->ok = 1;
     if (r->detail)
@@ -325,20 +330,17 @@ static void plan_one(struct planner *pl, struct plan_request *r)
 static void *planner_main(void *arg)
 {
     struct planner *pl = arg;
-    void *s = zmq_socket(pl->zctx, ZMQ_PAIR);
-    zmq_connect(s, pl->endpoint);
+    void *s = pl->sock;
     for (;;) {
         struct plan_request *r = NULL;
         if (zmq_recv(s, &r, sizeof r, 0) != (int)sizeof r)
             continue;
         if (!r)
             break;
-        plan_one(pl, r);
+        plan_one(r);
         zmq_send(s, &r, sizeof r, 0);
     }
     zmq_close(s);
-    for (int i = 0; i < CACHE; i++)
-        prepared_unref(pl->cache[i]);
     return NULL;
 }
 
@@ -349,7 +351,10 @@ struct planner *planner_start(void *zctx, const char *endpoint)
         return NULL;
     pl->zctx = zctx;
     snprintf(pl->endpoint, sizeof pl->endpoint, "%s", endpoint);
+    pl->sock = zmq_socket(zctx, ZMQ_PAIR);
+    zmq_connect(pl->sock, endpoint);
     if (pthread_create(&pl->thread, NULL, planner_main, pl)) {
+        zmq_close(pl->sock);
         free(pl);
         return NULL;
     }

@@ -3,9 +3,9 @@
  *
  * A request carries everything planning needs (pattern, anchor, start position, options,
  * calibration) and comes back with either a prepared cut or an error naming the field.
- * Prepared cuts are immutable and reference-counted: the planner keeps the last few in a
- * cache, so a cut that repeats a dry run (or an earlier cut from the same place) starts
- * without planning again.
+ * Prepared cuts are immutable and reference-counted. The control thread keeps the last few
+ * (struct plan_cache), keyed by everything a plan depends on, so a cut that repeats a dry run
+ * (or an earlier cut from the same place) starts without a round trip to this thread.
  */
 #ifndef FESLAD_PLANNER_H
 #define FESLAD_PLANNER_H
@@ -17,7 +17,7 @@
 #include <stdatomic.h>
 #include <stdint.h>
 
-/* A planned cut, ready for the motion thread. */
+/* A planned cut, ready for the motion thread; immutable once made. */
 struct prepared {
     atomic_int refs;
     char *key;
@@ -53,7 +53,8 @@ struct plan_request {
     struct calibration cal;
     struct safety_cfg safety;
     int shutter_line;
-    /* out */
+    char *key;                       /* plan_key(), if the control thread made it */
+    /* out; prep may also come in set (a cache hit that wants its detail) */
     int ok;
     char code[24];                   /* API error code when !ok */
     char field[128], message[480];
@@ -62,6 +63,16 @@ struct plan_request {
     int cached;
     double plan_ms;
 };
+
+/* Everything a plan depends on, as text: equal keys, equal plans (caller frees). */
+char *plan_key(const struct plan_request *r, const char *pattern_json);
+
+struct plan_cache {
+    struct prepared *slot[8];        /* most recent first */
+};
+struct prepared *plan_cache_find(struct plan_cache *c, const char *key);
+void plan_cache_put(struct plan_cache *c, struct prepared *p);
+void plan_cache_free(struct plan_cache *c);
 
 struct planner;
 

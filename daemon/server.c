@@ -207,6 +207,7 @@ void publish(struct daemon *d, const char *topic, json_t *ev)
         return;
     zmq_send(d->pub, topic, strlen(topic), ZMQ_SNDMORE | ZMQ_DONTWAIT);
     zmq_send(d->pub, text, strlen(text), ZMQ_DONTWAIT);
+    session_event(d, topic, text); /* a run file records what its clients saw */
     free(text);
 }
 

@@ -27,7 +27,7 @@ const char *supervisor_state(const struct daemon *d)
             return "cutting";
     if (d->job && d->job->kind == JOB_MOVE)
         return "moving";
-    return "idle";
+    return d->acq ? "acquiring" : "idle";
 }
 
 double supervisor_arm_remaining(const struct daemon *d)

@@ -23,7 +23,7 @@ def pattern(name):
 
 
 class Daemon:
-    def __init__(self, config=None, args=(), env=None, wait=True):
+    def __init__(self, config=None, args=(), env=None, wait=True, preexec=None):
         self.dir = tempfile.mkdtemp(prefix="feslad-test-")
         self.command = "ipc://%s/command" % self.dir
         self.events = "ipc://%s/events" % self.dir
@@ -41,7 +41,8 @@ class Daemon:
         self.log = open(self.log_path, "w")
         e = dict(os.environ)
         e.update(env or {})
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=e)
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=e,
+                                     preexec_fn=preexec)
         self.ctx = zmq.Context()
         self.sock = self.dealer()
         self.next_id = 0

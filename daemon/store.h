@@ -1,0 +1,69 @@
+/* store.h — run files: one backend per format behind one table (DESIGN §8).
+ *
+ * The writer thread is the only user of a store. Backends must leave a readable file at
+ * every flush (a crash costs at most what came after the last one) and a complete, valid
+ * file at close, also after a write error: then they stop writing, keep what is on disk
+ * consistent and report the error. store_hdf5.c writes `.h5` (SWMR), store_tiff.c writes
+ * `.ome.tif` (BigTIFF) with its `.events.jsonl` sidecar.
+ */
+#ifndef FESLAD_STORE_H
+#define FESLAD_STORE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+struct store_info {
+    int width, height;             /* of every frame (after binning) */
+    int roi[4], binning;
+    double pixel_um;               /* in the sample plane, binned */
+    double exposure_s, interval_s, em_gain;
+    int64_t frames_expected;       /* 0: unknown */
+    int deflate;                   /* 0: raw frames; 1-9: deflate (gzip) at that level */
+    const char *fesla_version;
+    const char *config_json, *calibration_json;
+};
+
+#define FRAME_STAGE_MOVING 0x1u
+#define FRAME_BEAM_ON 0x2u
+#define FRAME_CUT_ACTIVE 0x4u
+
+struct store_frame {
+    uint64_t index;
+    double t_camera_s;
+    int64_t t_host_ns;             /* Unix */
+    double stage_um[3];
+    uint32_t flags;
+    const uint16_t *pixels;        /* width x height */
+};
+
+struct store_cut {
+    uint32_t id;
+    int64_t t_start_ns, t_end_ns;  /* Unix */
+    int64_t frame_first, frame_last; /* -1 if none */
+    const char *status, *pattern_json, *reason;
+    uint64_t pulses;
+    double err_p99_um, err_max_um, coverage;
+    const double (*trace)[6];      /* t_s, x, y, z (sample frame), gate, shutter */
+    size_t ntrace;
+};
+
+struct store;
+
+struct store_ops {
+    const char *name;              /* "hdf5", "ome-tiff" */
+    const char *extension;         /* added to a path that has none */
+    int (*open)(struct store **s, const char *path, const struct store_info *info, char *err,
+                size_t n);
+    int (*frame)(struct store *s, const struct store_frame *f, char *err, size_t n);
+    int (*cut)(struct store *s, const struct store_cut *c, char *err, size_t n);
+    int (*event)(struct store *s, int64_t t_ns, const char *topic, const char *json, char *err,
+                 size_t n);
+    int (*flush)(struct store *s, char *err, size_t n);
+    /* Finish the file (also after an error) and free the store; returns its size on disk. */
+    int (*close)(struct store *s, int64_t *bytes, char *err, size_t n);
+};
+
+extern const struct store_ops store_hdf5;
+extern const struct store_ops store_tiff;
+
+#endif
