@@ -374,8 +374,7 @@ static void *writer_main(void *arg)
         free(w.spans[i].runs);
     free(w.spans);
     free(w.cuts);
-    zmq_close(w.sock);
-    atomic_store(&q->writer_done, 1);
+    atomic_store(&q->writer_done, 1); /* the socket stays open: acquisition_join drains it */
     return NULL;
 }
 
@@ -427,5 +426,10 @@ void acquisition_join(struct acquisition *q)
 {
     pthread_join(q->cam_thread, NULL);
     pthread_join(q->writer_thread, NULL);
+    /* what the control thread sent after the writer's last look: its socket is ours now */
+    struct acq_msg *m;
+    while (zmq_recv(q->sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m)
+        acq_msg_free(m);
+    zmq_close(q->sock);
     ring_free(&q->ring);
 }

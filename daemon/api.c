@@ -213,6 +213,20 @@ struct pending *api_pending_new(struct daemon *d, const struct request *r, int k
     return p;
 }
 
+/* The owner of a capture is going away: replies still owed to it are dropped instead. */
+static struct capture orphaned;
+
+void api_orphan_capture(struct daemon *d, struct capture *c)
+{
+    for (struct pending *p = d->pending; p; p = p->next)
+        if (p->req.capture == c)
+            p->req.capture = &orphaned;
+    if (d->acq_stop && d->acq_stop->req.capture == c)
+        d->acq_stop->req.capture = &orphaned;
+    json_decref(orphaned.reply);
+    orphaned.reply = NULL;
+}
+
 struct pending *pending_find(struct daemon *d, uint64_t token)
 {
     for (struct pending *p = d->pending; p; p = p->next)
@@ -314,7 +328,15 @@ static void cmd_plan(struct daemon *d, struct request *r)
     int detail = 0;
     double anchor[3];
     fesla_pattern *pat;
-    if (api_known_args(d, r, known) || api_get_bool(d, r, "detail", &detail) < 0 || get_pattern(d, r, &pat))
+    json_t *jd = json_object_get(r->args, "detail");
+    if (json_is_string(jd) && !strcmp(json_string_value(jd), "samples"))
+        detail = 2; /* every sample too */
+    else if (jd && !json_is_boolean(jd)) {
+        api_bad_arg(d, r, "detail", jd, "must be true, false or \"samples\"");
+        return;
+    } else
+        detail = json_is_true(jd);
+    if (api_known_args(d, r, known) || get_pattern(d, r, &pat))
         return;
     if (!d->have_snap || get_anchor(d, r, 0, anchor)) {
         if (!d->have_snap)
@@ -387,9 +409,9 @@ static void cmd_cut(struct daemon *d, struct request *r)
     fesla_pattern *pat = NULL;
     if (api_need_operator(d, r) || api_known_args(d, r, known) || api_get_bool(d, r, "wait", &wait) < 0)
         return;
-    if (refuse_when_busy_or_fault(d, r))
+    if (!r->dry && refuse_when_busy_or_fault(d, r))
         return;
-    if (!d->armed_until_ns) {
+    if (!r->dry && !d->armed_until_ns) {
         reply_error(d, r, "not_armed", NULL, "cut: the laser is not armed (arm {seconds} first)");
         return;
     }
@@ -400,7 +422,8 @@ static void cmd_cut(struct daemon *d, struct request *r)
         return;
     }
     struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_FOR_CUT);
-    struct pending *p = q ? api_pending_new(d, r, PENDING_CUT_PLAN) : NULL;
+    /* a dry cut is planned exactly as the real one (and so cached for it), then only reported */
+    struct pending *p = q ? api_pending_new(d, r, r->dry ? PENDING_PLAN : PENDING_CUT_PLAN) : NULL;
     if (!p) {
         plan_request_free(q);
         reply_error(d, r, "internal", NULL, "cut: out of memory");
@@ -628,6 +651,7 @@ static void cmd_status(struct daemon *d, struct request *r)
         }
     json_object_set_new(o, "cut", cut);
     json_object_set_new(o, "acquisition", session_status(d));
+    json_object_set_new(o, "protocol", protocol_status());
     /* the last cut in brief (the whole record came with its reply and its event) */
     json_t *lc = json_null();
     if (d->last_cut) {
@@ -667,7 +691,8 @@ static void cmd_config_get(struct daemon *d, struct request *r)
 static void cmd_move(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {"x", "y", "z", "wait", NULL};
-    if (api_need_operator(d, r) || api_known_args(d, r, known) || refuse_when_busy_or_fault(d, r))
+    if (api_need_operator(d, r) || api_known_args(d, r, known) ||
+        (!r->dry && refuse_when_busy_or_fault(d, r)))
         return;
     double t[3];
     memcpy(t, d->snap.stage.target_um, sizeof t);
@@ -684,6 +709,10 @@ static void cmd_move(struct daemon *d, struct request *r)
         return;
     if (!given) {
         reply_error(d, r, "invalid_argument", "x", "stage.move: give at least one of x, y, z (um, stage frame)");
+        return;
+    }
+    if (r->dry) {
+        reply_ok(d, r, json_pack("{so}", "target", vec3(t)));
         return;
     }
     struct job *j = calloc(1, sizeof *j);
@@ -793,6 +822,8 @@ static const struct command {
     {"fault.clear", cmd_fault_clear}, /* operator: leave fault once its cause is gone */
     {"acquire.start", cmd_acquire_start}, /* operator: stream frames to a run file */
     {"acquire.stop", cmd_acquire_stop},   /* operator: finish it (replies once it is closed) */
+    {"protocol.run", cmd_protocol_run},   /* operator: validate, plan, then run a protocol */
+    {"protocol.abort", cmd_protocol_abort}, /* operator: stop it and what it started */
 };
 
 void api_dispatch(struct daemon *d, struct request *r)

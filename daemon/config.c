@@ -70,10 +70,10 @@ static const struct fesla_option_spec calibration_spec[] = {
 static const struct fesla_option_spec safety_spec[] = {
     {"max_arm_s", FESLA_OPT_DOUBLE, S(max_arm_s), "600", 0.1, 3600, NULL,
      "longest arming a client may ask for"},
-    {"dwell_speed_um_s", FESLA_OPT_DOUBLE, S(dwell_speed_um_s), "100", 0, 1e5, NULL,
+    {"dwell_speed_um_s", FESLA_OPT_DOUBLE, S(dwell_speed_um_s), "20", 0, 1e5, NULL,
      "the focus dwells when the gate is on and it moves slower than this"},
-    {"dwell_ms", FESLA_OPT_DOUBLE, S(dwell_ms), "1", 0.05, 1000, NULL,
-     "longest allowed dwell"},
+    {"dwell_ms", FESLA_OPT_DOUBLE, S(dwell_ms), "2", 0.05, 1000, NULL,
+     "over this long (20 um/s over 2 ms: 32 pulses within 0.04 um)"},
     {"following_tolerance_um", FESLA_OPT_DOUBLE, S(following_tolerance_um), "0", 0, 100, NULL,
      "gate on with the focus farther than this from the surface aborts (0: the pattern's "
      "tolerance_um)"},

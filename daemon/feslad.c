@@ -202,6 +202,7 @@ static void loop(struct daemon *d)
         }
         supervisor_tick(d);
         session_tick(d);
+        protocol_tick(d);
         drain_log(d);
         int64_t now = mono_ns();
         /* the watchdog is petted only by a loop whose motion thread is alive */
@@ -237,6 +238,7 @@ static void shutdown_daemon(struct daemon *d)
     }
     if (d->job)
         log_error("the motion thread did not finish its job in 3 s; leaving anyway (beam safe)");
+    protocol_shutdown(d);
     session_shutdown(d); /* the run file is closed with everything up to now */
     motion_stop(&d->motion);
     on_motion(d);

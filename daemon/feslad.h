@@ -29,6 +29,12 @@
 
 #define FESLA_API_VERSION 1
 
+/* Where the reply to an internal request (a protocol's step) goes instead of a socket. */
+struct capture {
+    json_t *reply; /* the whole reply object: {"id", "ok", "result"|"error"} */
+    int done;
+};
+
 struct request {
     unsigned char ident[256];
     size_t ident_len;
@@ -39,6 +45,8 @@ struct request {
     json_t *root;
     int role;
     int64_t received_ns;
+    struct capture *capture; /* not NULL: an internal request, answered into it */
+    int dry;                 /* validate (and plan) only: nothing moves, fires or is written */
 };
 
 enum pending_kind { PENDING_PLAN = 1, PENDING_CUT_PLAN, PENDING_JOB };
@@ -132,6 +140,7 @@ void api_plan_done(struct daemon *d, struct plan_request *pr);
 void api_job_done(struct daemon *d, struct job *j);
 void api_cut_started(struct daemon *d, struct job *j);
 struct pending *pending_find(struct daemon *d, uint64_t token);
+void api_orphan_capture(struct daemon *d, struct capture *c);
 void pending_drop(struct daemon *d, struct pending *p);
 
 /* session.c: acquisitions as the control thread sees them */
@@ -145,6 +154,14 @@ void session_cut_done(struct daemon *d, struct job *j);
 void session_move(struct daemon *d, struct job *j, int done);
 json_t *session_status(struct daemon *d);
 void session_shutdown(struct daemon *d);
+
+/* protocol.c: protocols run by the daemon (DESIGN §9) */
+void cmd_protocol_run(struct daemon *d, struct request *r);
+void cmd_protocol_abort(struct daemon *d, struct request *r);
+void protocol_tick(struct daemon *d);
+void protocol_on_event(struct daemon *d, const char *topic, json_t *ev);
+json_t *protocol_status(void);
+void protocol_shutdown(struct daemon *d);
 
 /* supervisor.c */
 const char *supervisor_state(const struct daemon *d);

@@ -15,6 +15,7 @@ feslad_src = files(
   'motion.c',
   'delivery.c',
   'session.c',
+  'protocol.c',
   'acquire.c',
   'store_hdf5.c',
   'store_tiff.c',

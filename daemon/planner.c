@@ -17,6 +17,7 @@
 #define CACHE_SAMPLES 4000000 /* about 200 MB of waves at most */
 #define PATH_POINTS 4000
 #define DETAIL_PULSES 20000
+#define DETAIL_SAMPLES 400000 /* 20 s at 20 kHz */
 
 struct planner {
     pthread_t thread;
@@ -226,7 +227,28 @@ static json_t *detail_json(const struct plan_request *r, const struct prepared *
         }
         delivery_free(&d);
     }
-    return json_pack("{soso}", "path", path, "pulse_positions", pulses);
+    json_t *out = json_pack("{soso}", "path", path, "pulse_positions", pulses);
+    if (r->detail == 2 && pp->n <= DETAIL_SAMPLES) { /* every sample: fesla-plan's csv */
+        json_t *cmd = json_array();
+        char *gate = malloc(pp->n + 1), *shut = malloc(pp->n + 1);
+        for (size_t i = 0; gate && shut && i < pp->n; i++) {
+            double p[3];
+            calibration_to_sample(&pp->cal, pp->anchor, pp->pos[i], p);
+            json_array_append_new(cmd, json_pack("[fff]", p[0], p[1], p[2]));
+            gate[i] = pp->lines[i] & FESLA_LINE_GATE ? '1' : '0';
+            shut[i] = pp->lines[i] & FESLA_LINE_SHUTTER ? '1' : '0';
+        }
+        if (gate && shut) {
+            gate[pp->n] = shut[pp->n] = 0;
+            json_object_set_new(out, "samples",
+                                json_pack("{sfsososs}", "rate_hz", pp->opt.rate_hz, "cmd", cmd,
+                                          "gate", json_string(gate), "shutter", shut));
+        } else {
+            json_decref(cmd);
+        }
+        free(gate), free(shut);
+    }
+    return out;
 }
 
 static void plan_one(struct plan_request *r)
@@ -297,8 +319,9 @@ static void plan_one(struct plan_request *r)
         for (size_t k = 0; k < got && i < n; k++, i++) {
             calibration_to_stage(&pp->cal, pp->anchor, buf[k].cmd, pp->pos[i]);
             calibration_to_stage(&pp->cal, pp->anchor, buf[k].act, pp->pred[i]);
-            pp->lines[i] = (buf[k].gate ? FESLA_LINE_GATE : 0) |
-                           (r->shutter_line && buf[k].shutter ? FESLA_LINE_SHUTTER : 0);
+            /* the shutter line follows the plan's shutter windows; a shutter driven by calls
+             * is not wired to it and ignores it */
+            pp->lines[i] = (buf[k].gate ? FESLA_LINE_GATE : 0) | (buf[k].shutter ? FESLA_LINE_SHUTTER : 0);
             if (buf[k].gate) {
                 pp->gated++;
                 if (pp->first_gate_s < 0)

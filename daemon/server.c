@@ -154,11 +154,19 @@ void request_keep(struct request *dst, const struct request *src)
     dst->id = json_incref(src->id);
     dst->role = src->role;
     dst->received_ns = src->received_ns;
+    dst->capture = src->capture;
+    dst->dry = src->dry;
     dst->root = NULL, dst->args = NULL, dst->cmd = NULL;
 }
 
 static void send_reply(struct daemon *d, const struct request *r, json_t *msg)
 {
+    if (r->capture) { /* an internal request: the caller reads it from there (if still there) */
+        json_decref(r->capture->reply);
+        r->capture->reply = msg;
+        r->capture->done = 1;
+        return;
+    }
     char *text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
     json_decref(msg);
     if (!text)
@@ -201,6 +209,7 @@ void publish(struct daemon *d, const char *topic, json_t *ev)
         return;
     json_object_set_new(ev, "seq", json_integer((json_int_t)++d->seq));
     json_object_set_new(ev, "t", json_real(unix_ns() * 1e-9));
+    protocol_on_event(d, topic, ev);
     char *text = json_dumps(ev, JSON_COMPACT | JSON_ENSURE_ASCII);
     json_decref(ev);
     if (!text)

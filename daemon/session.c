@@ -108,6 +108,8 @@ static int resolve_path(struct daemon *d, const struct request *r, const char *g
     if (stat(out, &st) == 0) {
         if (!overwrite)
             return api_bad_arg(d, r, "path", v, "exists (pass overwrite: true to replace it)");
+        if (r->dry)
+            return 0;
         unlink(out);
         if (ops == &store_tiff) { /* and its sidecar */
             char side[4096];
@@ -134,11 +136,11 @@ void cmd_acquire_start(struct daemon *d, struct request *r)
         reply_error(d, r, "device_error", NULL, "acquire.start: no [camera] is configured");
         return;
     }
-    if (d->acq) {
+    if (d->acq && !r->dry) {
         reply_error(d, r, "busy", NULL, "acquire.start: an acquisition is running (%s)", d->acq_path);
         return;
     }
-    if (d->fault) {
+    if (d->fault && !r->dry) {
         reply_error(d, r, "fault", NULL, "acquire.start: refused in fault (%s)", d->fault_msg);
         return;
     }
@@ -239,6 +241,16 @@ void cmd_acquire_start(struct daemon *d, struct request *r)
     a.ring_frames = want;
     if (resolve_path(d, r, path, ops, overwrite, a.path, sizeof a.path))
         return;
+    if (r->dry) {
+        reply_ok(d, r, json_pack("{sssssisisIsfsf}", "path", a.path, "format", ops->name, "width",
+                                 w, "height", h, "frames_expected",
+                                 (json_int_t)(a.frames ? a.frames
+                                                       : a.duration_s > 0 ? (int64_t)ceil(a.duration_s / a.cam.interval_s)
+                                                                          : 0),
+                                 "interval_s", a.cam.interval_s, "duration_s",
+                                 a.frames ? a.frames * a.cam.interval_s : a.duration_s));
+        return;
+    }
     json_t *jc = config_to_json(&d->cfg), *jk = calibration_to_json(&d->cal);
     char *config = json_dumps(jc, JSON_COMPACT), *calib = json_dumps(jk, JSON_COMPACT);
     json_decref(jc);

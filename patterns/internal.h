@@ -230,6 +230,7 @@ struct piece {
     enum piece_kind kind;
     double t0, T;
     int cut;  /* >= 0: gate may open while the shaped motion is inside this piece */
+    double cut_T; /* > 0: only within its first cut_T seconds (a spiral's stop is not cut) */
     int part; /* index of the surface it cuts (or -1) */
     double lag; /* shaped position at time t is this piece's path at raw time t - lag */
     union {

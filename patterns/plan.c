@@ -283,7 +283,8 @@ static int build(fesla_plan *P, fesla_error *err)
         const struct piece *pc = &tr->p[i];
         if (pc->cut < 0)
             continue;
-        double a = pc->t0 + P->D.shape.tmax, b = pc->t0 + pc->T + P->D.shape.tmin;
+        double len = pc->cut_T > 0 ? pc->cut_T : pc->T;
+        double a = pc->t0 + P->D.shape.tmax, b = pc->t0 + len + P->D.shape.tmin;
         if (b > a)
             add_window(P, a, b);
     }
@@ -491,7 +492,7 @@ static int eligible(fesla_plan *P, double t)
         double ti = t - P->imp_t[i];
         int j = traj_find(&P->tr, ti, &P->ecursor[i]);
         const struct piece *pc = &P->tr.p[j];
-        if (pc->cut < 0 || ti < pc->t0 || ti > pc->t0 + pc->T)
+        if (pc->cut < 0 || ti < pc->t0 || ti > pc->t0 + (pc->cut_T > 0 ? pc->cut_T : pc->T))
             return -1;
         if (piece == -2)
             piece = j;

@@ -758,6 +758,9 @@ static int raster_cup(struct traj *tr, const fesla_pattern *pat, int pi, const s
             profile_cruise_dist(ph, &one.pool, target - s_end);
     }
     profile_cruise_time(ph, &one.pool, D->t_post + 1e-4);
+    /* the spiral stops at the pole with the gate shut: slowing down on the last ring would
+     * put pulse after pulse on the same spot */
+    double cut_T = ph->T; /* the last turn and its margin end here */
     profile_change(ph, &one.pool, 0, aw, jw);
     /* colatitude: flat rim turn, ramp to k times the longitude rate, then follow it */
     struct profile *co = &pc->spiral.colat;
@@ -770,6 +773,7 @@ static int raster_cup(struct traj *tr, const fesla_pattern *pat, int pi, const s
         profile_push(co, &one.pool, g->dur, k * g->j);
     }
     pc->T = ph->T;
+    pc->cut_T = cut_T;
     pc->cut = 1;
     pc->part = pi;
     pc->lag = 0;

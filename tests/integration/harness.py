@@ -13,7 +13,7 @@ import time
 
 import zmq
 
-FESLAD = os.environ.get("FESLAD", "feslad")
+FESLAD = os.path.abspath(os.environ.get("FESLAD", "feslad"))
 PATTERNS = os.environ.get("FESLA_SHARED_PATTERNS", "../shared/patterns")
 
 

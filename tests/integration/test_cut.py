@@ -82,7 +82,9 @@ def test_abort_closes_the_beam_within_a_servo_period():
         assert r["status"] == "aborted" and "client" in r["reason"], r
         last, stop = r["last_pulse_monotonic_ns"], r["abort_monotonic_ns"]
         assert last <= stop + (SERVO + GATE_DELAY) * 1e9, (last - stop) * 1e-9
-        assert 100 < r["pulses"] < 8000 and r["pulses"] == r["pulses_counted"], r
+        # the record stops the picker at the abort's timestamp, the picker itself a few
+        # microseconds later (when safe() reaches it): a pulse may fall in between
+        assert 100 < r["pulses"] < 8000 and 0 <= r["pulses_counted"] - r["pulses"] <= 1, r
         s = d.ok("status")
         assert s["shutter"] == "closed" and s["state"] == "idle" and s["fault"] is None, s
 

@@ -1,0 +1,1003 @@
+/* feslactl — the command line for feslad (API v1 through libfesla-client).
+ *
+ *   feslactl [--endpoint EP] [--events EP] [--key FILE --server-key FILE] [--timeout S] CMD ...
+ *
+ * One subcommand per API command (see `feslactl help` and `feslactl CMD --help`), plus
+ * `watch` (the event stream), `protocol run|--dry-run` and `keygen`. Replies print as text, or
+ * as JSON with --json. A daemon error prints its code and message and exits 1; bad usage
+ * exits 2; no daemon (a timeout) exits 3.
+ */
+#include "fesla-client.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <stdarg.h>
+#include <math.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+static fesla_client *C;
+static int json_out;
+static volatile sig_atomic_t interrupted;
+
+static void on_sigint(int sig)
+{
+    (void)sig;
+    interrupted = 1;
+}
+
+static int usage_error(const char *cmd, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int usage_error(const char *cmd, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "feslactl %s: ", cmd);
+    vfprintf(stderr, fmt, ap);
+    fprintf(stderr, " (feslactl %s --help)\n", cmd);
+    va_end(ap);
+    return 2;
+}
+
+static int failed(const fesla_client_error *e)
+{
+    fprintf(stderr, "feslactl: %s: %s%s%s%s\n", e->code, e->message, e->field[0] ? " [field " : "",
+            e->field, e->field[0] ? "]" : "");
+    return strcmp(e->code, "timeout") && strcmp(e->code, "connection") ? 1 : 3;
+}
+
+static void print_json(json_t *v)
+{
+    char *t = json_dumps(v, JSON_INDENT(2) | JSON_ENCODE_ANY);
+    printf("%s\n", t ? t : "null");
+    free(t);
+}
+
+/* Finish a command: print its result (as text with `show`, or JSON), free it. */
+static int done(json_t *res, const fesla_client_error *e, void (*show)(json_t *))
+{
+    if (!res)
+        return failed(e);
+    if (json_out || !show)
+        print_json(res);
+    else
+        show(res);
+    json_decref(res);
+    return 0;
+}
+
+static int parse_list(const char *s, double *out, int n)
+{
+    for (int i = 0; i < n; i++) {
+        char *end;
+        errno = 0;
+        out[i] = strtod(s, &end);
+        if (end == s || errno || !isfinite(out[i]))
+            return -1;
+        s = end;
+        if (i < n - 1) {
+            if (*s != ',')
+                return -1;
+            s++;
+        }
+    }
+    return *s ? -1 : 0;
+}
+
+/* --pattern FILE or inline JSON. */
+static json_t *load_pattern(const char *cmd, const char *arg)
+{
+    json_error_t je;
+    json_t *p = arg[0] == '{' ? json_loads(arg, 0, &je) : json_load_file(arg, 0, &je);
+    if (!p || !json_is_object(p)) {
+        fprintf(stderr, "feslactl %s: --pattern %s: %s (line %d)\n", cmd, arg,
+                p ? "not a JSON object" : je.text, je.line);
+        json_decref(p);
+        return NULL;
+    }
+    return p;
+}
+
+static const char *opt(int argc, char **argv, int *i, const char *cmd)
+{
+    if (*i + 1 >= argc) {
+        usage_error(cmd, "%s needs a value", argv[*i]);
+        return NULL;
+    }
+    return argv[++*i];
+}
+
+static int wants_help(int argc, char **argv)
+{
+    for (int i = 0; i < argc; i++)
+        if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
+            return 1;
+    return 0;
+}
+
+/* ---- text views --------------------------------------------------------------------------------- */
+
+static void show_status(json_t *s)
+{
+    json_t *st = json_object_get(s, "stage"), *f = json_object_get(s, "fault"),
+           *a = json_object_get(s, "acquisition"), *lc = json_object_get(s, "last_cut"),
+           *pr = json_object_get(s, "protocol");
+    printf("state     %s%s\n", json_string_value(json_object_get(s, "state")),
+           json_is_true(json_object_get(s, "armed")) ? ", ARMED" : "");
+    if (json_is_true(json_object_get(s, "armed")))
+        printf("armed     %.1f s left\n", json_number_value(json_object_get(s, "arm_remaining_s")));
+    printf("shutter   %s\n", json_string_value(json_object_get(s, "shutter")));
+    printf("stage     %.3f, %.3f, %.3f um\n", json_number_value(json_object_get(st, "x")),
+           json_number_value(json_object_get(st, "y")), json_number_value(json_object_get(st, "z")));
+    if (json_is_object(f))
+        printf("fault     %s: %s\n", json_string_value(json_object_get(f, "code")),
+               json_string_value(json_object_get(f, "message")));
+    if (json_is_object(a))
+        printf("acquiring %s: %lld frames, %lld dropped, %.1f MB/s\n",
+               json_string_value(json_object_get(a, "path")),
+               (long long)json_integer_value(json_object_get(a, "frames")),
+               (long long)json_integer_value(json_object_get(a, "drops")),
+               json_number_value(json_object_get(a, "mb_s")));
+    if (json_is_object(pr))
+        printf("protocol  %s: %s\n", json_string_value(json_object_get(pr, "name")),
+               json_string_value(json_object_get(pr, "step")));
+    if (json_is_object(lc))
+        printf("last cut  %lld %s: %lld pulses, p99 %.3f um, coverage %.2f %%\n",
+               (long long)json_integer_value(json_object_get(lc, "cut_id")),
+               json_string_value(json_object_get(lc, "status")),
+               (long long)json_integer_value(json_object_get(lc, "pulses")),
+               json_number_value(json_object_get(lc, "err_p99_um")),
+               100 * json_number_value(json_object_get(lc, "coverage")));
+}
+
+static void show_cut(json_t *r)
+{
+    const char *st = json_string_value(json_object_get(r, "status"));
+    printf("cut %lld %s", (long long)json_integer_value(json_object_get(r, "cut_id")), st ? st : "?");
+    if (json_object_get(r, "pulses"))
+        printf(": %lld pulses in %.1f ms, p99 %.3f um, max %.3f um, coverage %.2f %%",
+               (long long)json_integer_value(json_object_get(r, "pulses")),
+               1e3 * json_number_value(json_object_get(r, "duration_s")),
+               json_number_value(json_object_get(r, "err_p99_um")),
+               json_number_value(json_object_get(r, "err_max_um")),
+               100 * json_number_value(json_object_get(r, "coverage")));
+    const char *why = json_string_value(json_object_get(r, "reason"));
+    printf("%s%s\n", why && *why ? ": " : "", why && *why ? why : "");
+}
+
+static void show_plan(json_t *r)
+{
+    json_t *p = json_object_get(r, "predicted");
+    printf("%.1f ms, %lld pulses, %s/%s, predicted p99 %.3f um, coverage %.2f %%%s\n",
+           1e3 * json_number_value(json_object_get(r, "duration_s")),
+           (long long)json_integer_value(json_object_get(r, "pulses")),
+           json_string_value(json_object_get(r, "raster")),
+           json_string_value(json_object_get(r, "shaper")),
+           json_number_value(json_object_get(p, "err_p99_um")),
+           100 * json_number_value(json_object_get(p, "coverage")),
+           json_is_true(json_object_get(r, "cached")) ? " (cached)" : "");
+    size_t i;
+    json_t *w;
+    json_array_foreach(json_object_get(r, "warnings"), i, w) printf("warning: %s\n", json_string_value(w));
+}
+
+/* ---- plan --svg: the surface, the planned path and the predicted pulses, three views ----------- */
+
+struct pts {
+    double (*p)[3];
+    size_t n, cap;
+};
+
+static void add(struct pts *s, double x, double y, double z)
+{
+    if (s->n == s->cap) {
+        s->cap = s->cap ? 2 * s->cap : 1024;
+        s->p = realloc(s->p, s->cap * sizeof *s->p);
+    }
+    s->p[s->n][0] = x, s->p[s->n][1] = y, s->p[s->n][2] = z;
+    s->n++;
+}
+
+static void vec(json_t *a, double v[3], double d0, double d1, double d2)
+{
+    v[0] = d0, v[1] = d1, v[2] = d2;
+    for (int k = 0; k < 3 && json_is_array(a); k++)
+        v[k] = json_number_value(json_array_get(a, k));
+}
+
+static void unit(double v[3])
+{
+    double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    for (int k = 0; k < 3 && n > 0; k++)
+        v[k] /= n;
+}
+
+static void cross(const double a[3], const double b[3], double o[3])
+{
+    o[0] = a[1] * b[2] - a[2] * b[1], o[1] = a[2] * b[0] - a[0] * b[2], o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* e1 orthogonal to a, x made orthogonal to it (y if a is x), e2 = a x e1: DESIGN §3's frame */
+static void frame(const double a[3], double e1[3], double e2[3])
+{
+    double x[3] = {1, 0, 0};
+    if (fabs(a[0]) > 0.999)
+        x[0] = 0, x[1] = 1;
+    double d = x[0] * a[0] + x[1] * a[1] + x[2] * a[2];
+    for (int k = 0; k < 3; k++)
+        e1[k] = x[k] - d * a[k];
+    unit(e1);
+    cross(a, e1, e2);
+}
+
+static void sample_surface(json_t *p, struct pts *s)
+{
+    const char *type = json_string_value(json_object_get(p, "type"));
+    if (!type)
+        return;
+    if (!strcmp(type, "multi")) {
+        size_t i;
+        json_t *part;
+        json_array_foreach(json_object_get(p, "parts"), i, part) sample_surface(part, s);
+        return;
+    }
+    double c[3];
+    vec(json_object_get(p, "center"), c, 0, 0, 0);
+    if (!strcmp(type, "plane")) {
+        double n[3], up[3], u[3], v[3];
+        vec(json_object_get(p, "normal"), n, 1, 0, 0);
+        vec(json_object_get(p, "up"), up, 0, 0, 1);
+        unit(n);
+        double d = up[0] * n[0] + up[1] * n[1] + up[2] * n[2];
+        for (int k = 0; k < 3; k++)
+            v[k] = up[k] - d * n[k];
+        unit(v);
+        cross(v, n, u);
+        double w = json_number_value(json_object_get(p, "width")), h = json_number_value(json_object_get(p, "height"));
+        for (int i = 0; i <= 40; i++)
+            for (int j = 0; j <= 40; j++)
+                if (i % 10 == 0 || j % 10 == 0 || i == 40 || j == 40) {
+                    double a = (i / 40.0 - 0.5) * w, b = (j / 40.0 - 0.5) * h;
+                    add(s, c[0] + a * u[0] + b * v[0], c[1] + a * u[1] + b * v[1], c[2] + a * u[2] + b * v[2]);
+                }
+        return;
+    }
+    double ax[3], e1[3], e2[3];
+    int cup = !strcmp(type, "cup");
+    vec(json_object_get(p, cup ? "opening" : "axis"), ax, 0, !strcmp(type, "cylinder"), strcmp(type, "cylinder") ? 1 : 0);
+    unit(ax);
+    frame(ax, e1, e2);
+    double R = json_number_value(json_object_get(p, "radius"));
+    if (cup) {
+        double half = json_number_value(json_object_get(p, "opening_half_angle_deg")) * M_PI / 180;
+        for (int i = 0; i <= 12; i++) {
+            double th = half + (M_PI - half) * i / 12;
+            for (int j = 0; j < 90; j++) {
+                double ph = 2 * M_PI * j / 90, r = R * sin(th), z = R * cos(th);
+                add(s, c[0] + z * ax[0] + r * (cos(ph) * e1[0] + sin(ph) * e2[0]),
+                    c[1] + z * ax[1] + r * (cos(ph) * e1[1] + sin(ph) * e2[1]),
+                    c[2] + z * ax[2] + r * (cos(ph) * e1[2] + sin(ph) * e2[2]));
+            }
+        }
+        return;
+    }
+    double start = 0, span = 2 * M_PI, len = json_number_value(json_object_get(p, "length"));
+    if (!strcmp(type, "arc")) {
+        start = json_number_value(json_object_get(p, "start_deg")) * M_PI / 180;
+        span = json_number_value(json_object_get(p, "span_deg")) * M_PI / 180;
+        len = json_number_value(json_object_get(p, "height"));
+    }
+    for (int i = 0; i <= 90; i++)
+        for (int j = 0; j <= 4; j++) {
+            double th = start + span * i / 90, h = (j / 4.0 - 0.5) * len;
+            add(s, c[0] + R * (cos(th) * e1[0] + sin(th) * e2[0]) + h * ax[0],
+                c[1] + R * (cos(th) * e1[1] + sin(th) * e2[1]) + h * ax[1],
+                c[2] + R * (cos(th) * e1[2] + sin(th) * e2[2]) + h * ax[2]);
+        }
+}
+
+static int write_svg(const char *file, json_t *plan)
+{
+    struct pts surf = {0}, path = {0}, pulses = {0};
+    sample_surface(json_object_get(plan, "pattern"), &surf);
+    size_t i;
+    json_t *q;
+    json_t *gate = json_array();
+    json_array_foreach(json_object_get(plan, "path"), i, q)
+    {
+        add(&path, json_number_value(json_array_get(q, 0)), json_number_value(json_array_get(q, 1)),
+            json_number_value(json_array_get(q, 2)));
+        json_array_append_new(gate, json_boolean(json_is_true(json_array_get(q, 3))));
+    }
+    json_array_foreach(json_object_get(plan, "pulse_positions"), i, q)
+        add(&pulses, json_number_value(json_array_get(q, 0)), json_number_value(json_array_get(q, 1)),
+            json_number_value(json_array_get(q, 2)));
+    double lo[3] = {1e30, 1e30, 1e30}, hi[3] = {-1e30, -1e30, -1e30};
+    struct pts *all[3] = {&surf, &path, &pulses};
+    for (int a = 0; a < 3; a++)
+        for (size_t k = 0; k < all[a]->n; k++)
+            for (int d = 0; d < 3; d++)
+                lo[d] = fmin(lo[d], all[a]->p[k][d]), hi[d] = fmax(hi[d], all[a]->p[k][d]);
+    double span = 1e-6;
+    for (int d = 0; d < 3; d++)
+        span = fmax(span, hi[d] - lo[d]);
+    FILE *f = fopen(file, "w");
+    if (!f) {
+        fprintf(stderr, "feslactl plan: --svg %s: %s\n", file, strerror(errno));
+        json_decref(gate);
+        return 1;
+    }
+    const int P = 300, M = 30;
+    fprintf(f, "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%d\" height=\"%d\" "
+               "viewBox=\"0 0 %d %d\" font-family=\"sans-serif\" font-size=\"12\">\n",
+            3 * (P + M) + M, P + 3 * M, 3 * (P + M) + M, P + 3 * M);
+    fprintf(f, "<rect width=\"100%%\" height=\"100%%\" fill=\"white\"/>\n");
+    static const int view[3][2] = {{0, 1}, {0, 2}, {1, 2}};
+    static const char *name[3] = {"x-y (top)", "x-z (front)", "y-z (side)"};
+    static const char *lab = "xyz";
+    for (int v = 0; v < 3; v++) {
+        int a = view[v][0], b = view[v][1];
+        double ox = M + v * (P + M), oy = 2 * M;
+#define X(pt) (ox + ((pt)[a] - lo[a] + (span - (hi[a] - lo[a])) / 2) / span * P)
+#define Y(pt) (oy + P - ((pt)[b] - lo[b] + (span - (hi[b] - lo[b])) / 2) / span * P)
+        fprintf(f, "<text x=\"%g\" y=\"%d\">%s (%c right, %c up; %.2g um across)</text>\n", ox, M,
+                name[v], lab[a], lab[b], span);
+        fprintf(f, "<rect x=\"%g\" y=\"%g\" width=\"%d\" height=\"%d\" fill=\"none\" stroke=\"#ccc\"/>\n",
+                ox, oy, P, P);
+        for (size_t k = 0; k < surf.n; k++)
+            fprintf(f, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"0.8\" fill=\"#9cc3e6\"/>\n", X(surf.p[k]), Y(surf.p[k]));
+        fprintf(f, "<polyline fill=\"none\" stroke=\"#888\" stroke-width=\"0.6\" points=\"");
+        for (size_t k = 0; k < path.n; k++)
+            fprintf(f, "%.1f,%.1f ", X(path.p[k]), Y(path.p[k]));
+        fprintf(f, "\"/>\n");
+        for (size_t k = 0; k < pulses.n; k++)
+            fprintf(f, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"0.9\" fill=\"#d62728\"/>\n", X(pulses.p[k]), Y(pulses.p[k]));
+#undef X
+#undef Y
+    }
+    fprintf(f, "<text x=\"%d\" y=\"%d\">surface (blue), planned path (grey), predicted pulses (red): "
+               "%zu pulses, %.1f ms</text>\n</svg>\n",
+            M, P + 3 * M - 8, pulses.n, 1e3 * json_number_value(json_object_get(plan, "duration_s")));
+    int bad = ferror(f);
+    fclose(f);
+    free(surf.p), free(path.p), free(pulses.p);
+    json_decref(gate);
+    return bad ? 1 : 0;
+}
+
+static int write_csv(const char *file, json_t *plan)
+{
+    json_t *s = json_object_get(plan, "samples");
+    if (!s) {
+        fprintf(stderr, "feslactl plan: --csv: the plan is too long to list every sample\n");
+        return 1;
+    }
+    FILE *f = strcmp(file, "-") ? fopen(file, "w") : stdout;
+    if (!f) {
+        fprintf(stderr, "feslactl plan: --csv %s: %s\n", file, strerror(errno));
+        return 1;
+    }
+    double rate = json_number_value(json_object_get(s, "rate_hz"));
+    const char *g = json_string_value(json_object_get(s, "gate")), *sh = json_string_value(json_object_get(s, "shutter"));
+    fprintf(f, "t_s,x_um,y_um,z_um,gate,shutter\n");
+    size_t i;
+    json_t *p;
+    json_array_foreach(json_object_get(s, "cmd"), i, p)
+        fprintf(f, "%.6f,%.6f,%.6f,%.6f,%c,%c\n", i / rate, json_number_value(json_array_get(p, 0)),
+                json_number_value(json_array_get(p, 1)), json_number_value(json_array_get(p, 2)), g[i], sh[i]);
+    if (f != stdout)
+        fclose(f);
+    return 0;
+}
+
+/* ---- subcommands ----------------------------------------------------------------------------------------- */
+
+static const char H_PLAN[] =
+    "usage: feslactl plan --pattern FILE|JSON [--at-stage X,Y,Z | --at-pixel U,V] [--svg FILE] "
+    "[--csv FILE|-]\n"
+    "  A dry run: the plan and its predicted accuracy; nothing moves.\n"
+    "  --svg FILE   draw the surface, the planned path and the predicted pulses (three views)\n"
+    "  --csv FILE   every sample, like fesla-plan --format csv (- for standard output)\n";
+static const char H_CUT[] =
+    "usage: feslactl cut --pattern FILE|JSON (--at-stage X,Y,Z | --at-pixel U,V) [--no-wait]\n"
+    "  Plan and execute a cut (arm first). --at-stage: the stage setpoint that puts the pattern's\n"
+    "  origin in focus; --at-pixel: the full-sensor pixel showing it now. Waits for the result\n"
+    "  unless --no-wait.\n";
+
+static int anchor_opts(const char *cmd, int argc, char **argv, int *i, fesla_anchor *a)
+{
+    const char *v;
+    if (!strcmp(argv[*i], "--at-stage")) {
+        if (!(v = opt(argc, argv, i, cmd)) || parse_list(v, a->v, 3))
+            return usage_error(cmd, "--at-stage needs X,Y,Z (um)");
+        a->kind = FESLA_ANCHOR_STAGE;
+        return 0;
+    }
+    if (!strcmp(argv[*i], "--at-pixel")) {
+        if (!(v = opt(argc, argv, i, cmd)) || parse_list(v, a->v, 2))
+            return usage_error(cmd, "--at-pixel needs U,V (pixels)");
+        a->kind = FESLA_ANCHOR_PIXEL;
+        return 0;
+    }
+    return -1;
+}
+
+static int cmd_plan(int argc, char **argv)
+{
+    if (wants_help(argc, argv))
+        return printf("%s", H_PLAN), 0;
+    fesla_anchor a = {FESLA_ANCHOR_HERE, {0}};
+    const char *pattern = NULL, *svg = NULL, *csv = NULL;
+    for (int i = 1; i < argc; i++) {
+        int r = anchor_opts("plan", argc, argv, &i, &a);
+        if (r > 0)
+            return r;
+        if (r == 0)
+            continue;
+        if (!strcmp(argv[i], "--pattern") && (pattern = opt(argc, argv, &i, "plan")))
+            continue;
+        if (!strcmp(argv[i], "--svg") && (svg = opt(argc, argv, &i, "plan")))
+            continue;
+        if (!strcmp(argv[i], "--csv") && (csv = opt(argc, argv, &i, "plan")))
+            continue;
+        return usage_error("plan", "unexpected %s", argv[i]);
+    }
+    if (!pattern)
+        return usage_error("plan", "--pattern is required");
+    json_t *p = load_pattern("plan", pattern);
+    if (!p)
+        return 2;
+    fesla_client_error e;
+    json_t *res = fesla_plan(C, json_incref(p), &a, 0, &e);
+    if (res && (svg || csv)) {
+        json_decref(res);
+        json_t *args = json_pack("{soso}", "pattern", p, "detail", csv ? json_string("samples") : json_true());
+        p = NULL; /* args has it now */
+        if (a.kind == FESLA_ANCHOR_STAGE)
+            json_object_set_new(args, "anchor", json_pack("{s[fff]}", "stage", a.v[0], a.v[1], a.v[2]));
+        else if (a.kind == FESLA_ANCHOR_PIXEL)
+            json_object_set_new(args, "anchor", json_pack("{s[ff]}", "pixel", a.v[0], a.v[1]));
+        res = fesla_call(C, "plan", args, &e);
+        if (res && svg && write_svg(svg, res)) {
+            json_decref(res);
+            return 1;
+        }
+        if (res && csv && write_csv(csv, res)) {
+            json_decref(res);
+            return 1;
+        }
+        if (res && csv && !strcmp(csv, "-")) {
+            json_decref(res);
+            return 0;
+        }
+        if (res) { /* the summary, without the bulky detail */
+            json_object_del(res, "path");
+            json_object_del(res, "pulse_positions");
+            json_object_del(res, "samples");
+        }
+    }
+    json_decref(p);
+    return done(res, &e, show_plan);
+}
+
+static int cmd_cut(int argc, char **argv)
+{
+    if (wants_help(argc, argv))
+        return printf("%s", H_CUT), 0;
+    fesla_anchor a = {FESLA_ANCHOR_HERE, {0}};
+    const char *pattern = NULL;
+    int wait = 1;
+    for (int i = 1; i < argc; i++) {
+        int r = anchor_opts("cut", argc, argv, &i, &a);
+        if (r > 0)
+            return r;
+        if (r == 0)
+            continue;
+        if (!strcmp(argv[i], "--pattern") && (pattern = opt(argc, argv, &i, "cut")))
+            continue;
+        if (!strcmp(argv[i], "--no-wait")) {
+            wait = 0;
+            continue;
+        }
+        return usage_error("cut", "unexpected %s", argv[i]);
+    }
+    if (!pattern)
+        return usage_error("cut", "--pattern is required");
+    if (a.kind == FESLA_ANCHOR_HERE)
+        return usage_error("cut", "say where: --at-stage X,Y,Z or --at-pixel U,V");
+    json_t *p = load_pattern("cut", pattern);
+    if (!p)
+        return 2;
+    fesla_client_error e;
+    return done(fesla_cut(C, p, &a, wait, &e), &e, show_cut);
+}
+
+static int simple(int argc, char **argv, const char *cmd, const char *help,
+                  json_t *(*fn)(fesla_client *, fesla_client_error *), void (*show)(json_t *))
+{
+    if (wants_help(argc, argv))
+        return printf("%s", help), 0;
+    if (argc > 1)
+        return usage_error(argv[0], "takes no arguments (got %s)", argv[1]);
+    (void)cmd;
+    fesla_client_error e;
+    return done(fn(C, &e), &e, show);
+}
+
+static int cmd_move(int argc, char **argv)
+{
+    static const char H[] = "usage: feslactl move [X,Y,Z] [--x X] [--y Y] [--z Z] [--no-wait]\n"
+                            "  Move the stage (stage frame, um); waits until it has settled.\n";
+    if (wants_help(argc, argv))
+        return printf("%s", H), 0;
+    double t[3] = {0};
+    unsigned axes = 0;
+    int wait = 1;
+    for (int i = 1; i < argc; i++) {
+        const char *v;
+        if (!strcmp(argv[i], "--no-wait")) {
+            wait = 0;
+        } else if ((!strcmp(argv[i], "--x") || !strcmp(argv[i], "--y") || !strcmp(argv[i], "--z"))) {
+            int k = argv[i][2] - 'x';
+            if (!(v = opt(argc, argv, &i, "move")) || parse_list(v, &t[k], 1))
+                return usage_error("move", "%s needs a number (um)", argv[i - 1]);
+            axes |= 1u << k;
+        } else if (argv[i][0] != '-' && parse_list(argv[i], t, 3) == 0) {
+            axes = 7;
+        } else {
+            return usage_error("move", "unexpected %s", argv[i]);
+        }
+    }
+    if (!axes)
+        return usage_error("move", "give X,Y,Z or --x/--y/--z");
+    fesla_client_error e;
+    return done(fesla_stage_move(C, t, axes, wait, &e), &e, NULL);
+}
+
+static int cmd_arm(int argc, char **argv)
+{
+    static const char H[] = "usage: feslactl arm SECONDS\n  Allow cuts for this long.\n";
+    if (wants_help(argc, argv))
+        return printf("%s", H), 0;
+    double s;
+    if (argc != 2 || parse_list(argv[1], &s, 1))
+        return usage_error("arm", "needs SECONDS");
+    fesla_client_error e;
+    return done(fesla_arm(C, s, &e), &e, NULL);
+}
+
+static void progress_line(json_t *ev)
+{
+    fprintf(stderr, "\r%-8s %6lld frames  %4lld dropped  %7.1f MB/s  %7.1f s   ",
+            json_string_value(json_object_get(ev, "state")),
+            (long long)json_integer_value(json_object_get(ev, "frames")),
+            (long long)json_integer_value(json_object_get(ev, "drops")),
+            json_number_value(json_object_get(ev, "mb_s")),
+            json_number_value(json_object_get(ev, "elapsed_s")));
+}
+
+static int cmd_acquire(int argc, char **argv)
+{
+    static const char H[] =
+        "usage: feslactl acquire start --path P [--format hdf5|ome-tiff] [--frames N] [--duration S]\n"
+        "                              [--interval S] [--exposure MS] [--roi X,Y,W,H] [--binning N]\n"
+        "                              [--em-gain G] [--compression gzip] [--overwrite] [--detach]\n"
+        "       feslactl acquire stop\n"
+        "  On a terminal, start follows the run with a progress line until it ends (Ctrl-C stops\n"
+        "  following, not the run); --detach returns at once.\n";
+    if (argc < 2 || wants_help(argc, argv))
+        return printf("%s", H), argc < 2 ? 2 : 0;
+    fesla_client_error e;
+    if (!strcmp(argv[1], "stop")) {
+        if (argc > 2)
+            return usage_error("acquire stop", "takes no arguments");
+        return done(fesla_acquire_stop(C, &e), &e, NULL);
+    }
+    if (strcmp(argv[1], "start"))
+        return usage_error("acquire", "start or stop (got %s)", argv[1]);
+    json_t *a = json_object();
+    int detach = !isatty(2);
+    static const struct {
+        const char *flag, *key;
+        int kind; /* 0 string, 1 number, 2 integer */
+    } map[] = {{"--path", "path", 0},       {"--format", "format", 0},     {"--frames", "frames", 2},
+               {"--duration", "duration_s", 1}, {"--interval", "interval_s", 1},
+               {"--exposure", "exposure_ms", 1}, {"--binning", "binning", 2}, {"--em-gain", "em_gain", 1},
+               {"--compression", "compression", 0}, {"--preview-hz", "preview_hz", 1}};
+    for (int i = 2; i < argc; i++) {
+        size_t k = 0;
+        while (k < sizeof map / sizeof map[0] && strcmp(argv[i], map[k].flag))
+            k++;
+        const char *v;
+        if (k < sizeof map / sizeof map[0]) {
+            if (!(v = opt(argc, argv, &i, "acquire start")))
+                return 2;
+            double x;
+            if (map[k].kind && parse_list(v, &x, 1))
+                return usage_error("acquire start", "%s needs a number", map[k].flag);
+            json_object_set_new(a, map[k].key, map[k].kind == 0 ? json_string(v)
+                                               : map[k].kind == 1 ? json_real(x)
+                                                                  : json_integer((json_int_t)x));
+        } else if (!strcmp(argv[i], "--roi")) {
+            double r[4];
+            if (!(v = opt(argc, argv, &i, "acquire start")) || parse_list(v, r, 4))
+                return usage_error("acquire start", "--roi needs X,Y,W,H");
+            json_object_set_new(a, "roi", json_pack("[iiii]", (int)r[0], (int)r[1], (int)r[2], (int)r[3]));
+        } else if (!strcmp(argv[i], "--overwrite")) {
+            json_object_set_new(a, "overwrite", json_true());
+        } else if (!strcmp(argv[i], "--detach")) {
+            detach = 1;
+        } else {
+            json_decref(a);
+            return usage_error("acquire start", "unexpected %s", argv[i]);
+        }
+    }
+    if (!detach)
+        fesla_subscribe(C, "acquire", &e);
+    json_t *res = fesla_acquire_start(C, a, &e);
+    if (!res || detach)
+        return done(res, &e, NULL);
+    fprintf(stderr, "acquiring to %s\n", json_string_value(json_object_get(res, "path")));
+    json_decref(res);
+    signal(SIGINT, on_sigint);
+    int rc = 0;
+    while (!interrupted) {
+        char topic[32];
+        json_t *ev;
+        int got = fesla_next_event(C, topic, sizeof topic, &ev, 250, &e);
+        if (got < 0)
+            break;
+        if (!got)
+            continue;
+        const char *st = json_string_value(json_object_get(ev, "state"));
+        if (st && strcmp(st, "started"))
+            progress_line(ev);
+        int end = st && (!strcmp(st, "done") || !strcmp(st, "failed"));
+        if (end) {
+            fprintf(stderr, "\n");
+            if (!strcmp(st, "failed")) {
+                fprintf(stderr, "feslactl: the acquisition failed: %s\n",
+                        json_string_value(json_object_get(ev, "reason")));
+                rc = 1;
+            }
+        }
+        json_decref(ev);
+        if (end)
+            break;
+    }
+    if (interrupted)
+        fprintf(stderr, "\nstopped following; the acquisition goes on (feslactl acquire stop)\n");
+    return rc;
+}
+
+static int cmd_watch(int argc, char **argv)
+{
+    static const char H[] = "usage: feslactl watch [--json] [--count N] [--timeout S] [TOPIC...]\n"
+                            "  Print events (state, cut, acquire, frame, protocol, fault, log) until\n"
+                            "  Ctrl-C, N events or S seconds.\n";
+    if (wants_help(argc, argv))
+        return printf("%s", H), 0;
+    long count = -1;
+    double timeout = -1;
+    int topics = 0;
+    fesla_client_error e;
+    for (int i = 1; i < argc; i++) {
+        const char *v;
+        if (!strcmp(argv[i], "--json"))
+            json_out = 1;
+        else if (!strcmp(argv[i], "--count") && (v = opt(argc, argv, &i, "watch")))
+            count = atol(v);
+        else if (!strcmp(argv[i], "--timeout") && (v = opt(argc, argv, &i, "watch")))
+            timeout = atof(v);
+        else if (argv[i][0] != '-') {
+            fesla_subscribe(C, argv[i], &e);
+            topics++;
+        } else
+            return usage_error("watch", "unexpected %s", argv[i]);
+    }
+    if (!topics && fesla_subscribe(C, "", &e))
+        return failed(&e);
+    signal(SIGINT, on_sigint);
+    double left = timeout;
+    while (!interrupted && count != 0 && (timeout < 0 || left > 0)) {
+        char topic[32];
+        json_t *ev;
+        int got = fesla_next_event(C, topic, sizeof topic, &ev, 100, &e);
+        left -= 0.1;
+        if (got <= 0)
+            continue;
+        if (json_out) {
+            json_t *line = json_pack("{ssso}", "topic", topic, "event", ev);
+            char *t = json_dumps(line, JSON_COMPACT);
+            printf("%s\n", t);
+            free(t);
+            json_decref(line);
+        } else {
+            json_object_del(ev, "data"); /* a preview's pixels */
+            char *t = json_dumps(ev, JSON_COMPACT);
+            printf("%-9s %s\n", topic, t);
+            free(t);
+            json_decref(ev);
+        }
+        fflush(stdout);
+        if (count > 0)
+            count--;
+    }
+    return 0;
+}
+
+static int cmd_protocol(int argc, char **argv)
+{
+    static const char H[] = "usage: feslactl protocol run FILE [--dry-run]\n"
+                            "       feslactl protocol abort\n"
+                            "  run: validate the protocol and plan every cut, then run it (its steps\n"
+                            "  print as they go); --dry-run prints the timeline instead.\n";
+    if (argc < 2 || wants_help(argc, argv))
+        return printf("%s", H), argc < 2 ? 2 : 0;
+    fesla_client_error e;
+    if (!strcmp(argv[1], "abort"))
+        return done(fesla_protocol_abort(C, &e), &e, NULL);
+    int dry = 0;
+    const char *file = NULL;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "run"))
+            continue;
+        if (!strcmp(argv[i], "--dry-run"))
+            dry = 1;
+        else if (argv[i][0] != '-' && !file)
+            file = argv[i];
+        else
+            return usage_error("protocol", "unexpected %s", argv[i]);
+    }
+    if (strcmp(argv[1], "run") || !file)
+        return usage_error("protocol", "run FILE [--dry-run], or abort");
+    json_error_t je;
+    json_t *doc = json_load_file(file, 0, &je);
+    if (!doc) {
+        fprintf(stderr, "feslactl protocol: %s: %s (line %d)\n", file, je.text, je.line);
+        return 2;
+    }
+    if (!dry)
+        fesla_subscribe(C, "protocol", &e);
+    fesla_client_set_timeout(C, 24 * 3600 * 1000);
+    json_t *res = fesla_protocol_run(C, doc, dry, 0, &e);
+    if (!res)
+        return failed(&e);
+    if (json_out && dry)
+        return done(res, &e, NULL);
+    if (dry) {
+        size_t i;
+        json_t *s;
+        printf("%s: about %.2f s\n", json_string_value(json_object_get(res, "name")),
+               json_number_value(json_object_get(res, "estimated_s")));
+        json_array_foreach(json_object_get(res, "timeline"), i, s)
+        {
+            printf("  %8.3f s  %-10s %-8s", json_number_value(json_object_get(s, "t_s")),
+                   json_string_value(json_object_get(s, "step")), json_string_value(json_object_get(s, "kind")));
+            if (json_object_get(s, "duration_s"))
+                printf(" %.3f s", json_number_value(json_object_get(s, "duration_s")));
+            printf("\n");
+        }
+        json_decref(res);
+        return 0;
+    }
+    json_decref(res);
+    int rc = 0;
+    signal(SIGINT, on_sigint);
+    while (!interrupted) {
+        char topic[32];
+        json_t *ev;
+        if (fesla_next_event(C, topic, sizeof topic, &ev, 250, &e) <= 0)
+            continue;
+        const char *st = json_string_value(json_object_get(ev, "state"));
+        if (json_out) {
+            char *t = json_dumps(ev, JSON_COMPACT);
+            printf("%s\n", t);
+            free(t);
+        } else {
+            printf("%8.3f s  %-8s %s %s", json_number_value(json_object_get(ev, "t_s")), st,
+                   json_string_value(json_object_get(ev, "step")) ? json_string_value(json_object_get(ev, "step")) : "",
+                   json_string_value(json_object_get(ev, "kind")) ? json_string_value(json_object_get(ev, "kind")) : "");
+            if (json_object_get(ev, "cut_id"))
+                printf(" cut %lld %s, %lld pulses", (long long)json_integer_value(json_object_get(ev, "cut_id")),
+                       json_string_value(json_object_get(ev, "status")),
+                       (long long)json_integer_value(json_object_get(ev, "pulses")));
+            if (json_object_get(ev, "label"))
+                printf(" \"%s\"", json_string_value(json_object_get(ev, "label")));
+            if (json_object_get(ev, "reason"))
+                printf(": %s", json_string_value(json_object_get(ev, "reason")));
+            printf("\n");
+        }
+        fflush(stdout);
+        int end = st && (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "aborted"));
+        if (end && strcmp(st, "done"))
+            rc = 1;
+        json_decref(ev);
+        if (end)
+            break;
+    }
+    if (interrupted) {
+        json_decref(fesla_protocol_abort(C, &e));
+        fprintf(stderr, "aborted\n");
+        rc = 1;
+    }
+    return rc;
+}
+
+static int cmd_keygen(int argc, char **argv)
+{
+    static const char H[] = "usage: feslactl keygen NAME\n"
+                            "  Write a CURVE key pair: NAME.key (the secret, for --key or the server's\n"
+                            "  server_key) and NAME.pub; prints the line for feslad's clients file.\n";
+    if (wants_help(argc, argv))
+        return printf("%s", H), 0;
+    if (argc != 2)
+        return usage_error("keygen", "needs NAME");
+    char pub[41], sec[41], path[4096];
+    if (fesla_keygen(pub, sec)) {
+        fprintf(stderr, "feslactl keygen: this libzmq has no CURVE\n");
+        return 1;
+    }
+    const char *ext[2] = {".key", ".pub"}, *val[2] = {sec, pub};
+    for (int i = 0; i < 2; i++) {
+        snprintf(path, sizeof path, "%s%s", argv[1], ext[i]);
+        int fd = open(path, O_WRONLY | O_CREAT | O_EXCL, i ? 0644 : 0600);
+        FILE *f = fd >= 0 ? fdopen(fd, "w") : NULL;
+        if (!f) {
+            fprintf(stderr, "feslactl keygen: %s: %s\n", path, strerror(errno));
+            return 1;
+        }
+        fprintf(f, "%s\n", val[i]);
+        fclose(f);
+    }
+    printf("%s operator\n", pub);
+    return 0;
+}
+
+static int read_key(const char *file, char out[41])
+{
+    FILE *f = fopen(file, "r");
+    char line[128] = "";
+    if (!f || !fgets(line, sizeof line, f)) {
+        fprintf(stderr, "feslactl: %s: %s\n", file, f ? "empty" : strerror(errno));
+        if (f)
+            fclose(f);
+        return -1;
+    }
+    fclose(f);
+    line[strcspn(line, " \r\n")] = 0;
+    if (strlen(line) != 40) {
+        fprintf(stderr, "feslactl: %s: the first line must be a 40-character Z85 key\n", file);
+        return -1;
+    }
+    memcpy(out, line, 41);
+    return 0;
+}
+
+static const char HELP[] =
+    "usage: feslactl [--endpoint EP] [--events EP] [--key FILE --server-key FILE] [--timeout S]\n"
+    "                [--json] COMMAND [ARGS]\n"
+    "\n"
+    "commands (feslactl COMMAND --help for each):\n"
+    "  hello | status | config          who, what state, which configuration\n"
+    "  move X,Y,Z                       move the stage\n"
+    "  plan --pattern P [--svg F]       a dry run of a cut, drawn\n"
+    "  arm SECONDS | disarm             allow cuts for a while, or stop allowing them\n"
+    "  cut --pattern P --at-stage X,Y,Z plan and execute a cut\n"
+    "  abort                            stop the beam and the motion now\n"
+    "  fault clear                      leave fault once its cause is gone\n"
+    "  acquire start|stop               stream frames to a run file\n"
+    "  watch [TOPIC...]                 print events\n"
+    "  protocol run FILE [--dry-run]    run a protocol\n"
+    "  keygen NAME                      a CURVE key pair\n"
+    "\n"
+    "  --endpoint EP  the daemon's command endpoint (default " FESLA_DEFAULT_COMMAND ")\n"
+    "  --events EP    its event endpoint (default " FESLA_DEFAULT_EVENTS ")\n"
+    "  --key FILE     this client's CURVE secret key; --server-key FILE the server's public key\n"
+    "  --timeout S    how long to wait for a reply (default 30)\n"
+    "  --json         print replies as JSON\n"
+    "exit status: 0 ok, 1 the daemon refused (its message is printed), 2 bad usage, 3 no daemon\n";
+
+int main(int argc, char **argv)
+{
+    const char *cmd_ep = getenv("FESLA_ENDPOINT"), *ev_ep = getenv("FESLA_EVENTS");
+    const char *key = NULL, *server_key = NULL;
+    double timeout = 30;
+    int i = 1;
+    for (; i < argc && argv[i][0] == '-'; i++) {
+        const char *v;
+        if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h"))
+            return printf("%s", HELP), 0;
+        else if (!strcmp(argv[i], "--json"))
+            json_out = 1;
+        else if (!strcmp(argv[i], "--endpoint") && (v = opt(argc, argv, &i, "")))
+            cmd_ep = v;
+        else if (!strcmp(argv[i], "--events") && (v = opt(argc, argv, &i, "")))
+            ev_ep = v;
+        else if (!strcmp(argv[i], "--key") && (v = opt(argc, argv, &i, "")))
+            key = v;
+        else if (!strcmp(argv[i], "--server-key") && (v = opt(argc, argv, &i, "")))
+            server_key = v;
+        else if (!strcmp(argv[i], "--timeout") && (v = opt(argc, argv, &i, "")))
+            timeout = atof(v);
+        else {
+            fprintf(stderr, "feslactl: unknown option %s (feslactl --help)\n", argv[i]);
+            return 2;
+        }
+    }
+    if (i == argc || !strcmp(argv[i], "help")) {
+        printf("%s", HELP);
+        return i == argc ? 2 : 0;
+    }
+    int sub_argc = argc - i;
+    char **sub = argv + i;
+    if (!strcmp(sub[0], "keygen"))
+        return cmd_keygen(sub_argc, sub);
+    fesla_client_curve curve, *cp = NULL;
+    if (key || server_key) {
+        char sec[41], srv[41];
+        if (!key || !server_key || read_key(key, sec) || read_key(server_key, srv))
+        {
+            if (!key || !server_key)
+                fprintf(stderr, "feslactl: --key and --server-key go together\n");
+            return 2;
+        }
+        memcpy(curve.secret_key, sec, 41);
+        memcpy(curve.server_key, srv, 41);
+        if (fesla_key_public(curve.public_key, sec)) {
+            fprintf(stderr, "feslactl: %s: not a usable secret key\n", key);
+            return 2;
+        }
+        cp = &curve;
+    }
+    fesla_client_error e;
+    C = fesla_client_new(cmd_ep, ev_ep, cp, &e);
+    if (!C)
+        return failed(&e);
+    fesla_client_set_timeout(C, (int)(timeout * 1000));
+    int rc;
+    const char *c = sub[0];
+    if (!strcmp(c, "status"))
+        rc = simple(sub_argc, sub, c, "usage: feslactl status\n", fesla_status, show_status);
+    else if (!strcmp(c, "hello"))
+        rc = simple(sub_argc, sub, c, "usage: feslactl hello\n", fesla_hello, NULL);
+    else if (!strcmp(c, "config"))
+        rc = simple(sub_argc, sub, c, "usage: feslactl config\n", fesla_config_get, NULL);
+    else if (!strcmp(c, "disarm"))
+        rc = simple(sub_argc, sub, c, "usage: feslactl disarm\n", fesla_disarm, NULL);
+    else if (!strcmp(c, "abort"))
+        rc = simple(sub_argc, sub, c, "usage: feslactl abort\n  Stop the beam and the motion now.\n",
+                    fesla_abort, NULL);
+    else if (!strcmp(c, "fault")) {
+        if (sub_argc >= 2 && wants_help(sub_argc, sub)) {
+            printf("usage: feslactl fault clear\n");
+            rc = 0;
+        }
+        else if (sub_argc != 2 || strcmp(sub[1], "clear"))
+            rc = usage_error("fault", "only `fault clear`");
+        else
+            rc = done(fesla_fault_clear(C, &e), &e, NULL);
+    } else if (!strcmp(c, "move"))
+        rc = cmd_move(sub_argc, sub);
+    else if (!strcmp(c, "plan"))
+        rc = cmd_plan(sub_argc, sub);
+    else if (!strcmp(c, "arm"))
+        rc = cmd_arm(sub_argc, sub);
+    else if (!strcmp(c, "cut"))
+        rc = cmd_cut(sub_argc, sub);
+    else if (!strcmp(c, "acquire"))
+        rc = cmd_acquire(sub_argc, sub);
+    else if (!strcmp(c, "watch"))
+        rc = cmd_watch(sub_argc, sub);
+    else if (!strcmp(c, "protocol"))
+        rc = cmd_protocol(sub_argc, sub);
+    else {
+        fprintf(stderr, "feslactl: unknown command %s (feslactl help)\n", c);
+        rc = 2;
+    }
+    fesla_client_free(C);
+    return rc;
+}

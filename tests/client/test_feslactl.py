@@ -1,0 +1,172 @@
+"""test_feslactl — every feslactl subcommand against a live feslad --sim, and its refusals.
+
+Output is checked for what a user reads (the numbers, the daemon's message), exit codes for
+what scripts rely on (0 ok, 1 refused, 2 usage, 3 no daemon), files for what they must hold:
+the SVG parses and draws the pulses, the CSV matches fesla-plan's, the keys open a CURVE daemon.
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "integration"))
+from harness import Daemon, pattern, run_tests  # noqa: E402
+
+FESLACTL = os.path.abspath(os.environ.get("FESLACTL", "feslactl"))
+PROTOCOLS = os.path.join(os.path.dirname(__file__), "..", "..", "client", "protocols")
+ARC = os.path.join(os.environ.get("FESLA_SHARED_PATTERNS", ""), "arc_front_Tm.json")
+
+
+def ctl(d, *args, timeout=60):
+    env = dict(os.environ, FESLA_ENDPOINT=d.command, FESLA_EVENTS=d.events)
+    return subprocess.run([FESLACTL, *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_status_hello_config():
+    with Daemon() as d:
+        r = ctl(d, "status")
+        assert r.returncode == 0 and "state     idle" in r.stdout and "shutter   closed" in r.stdout, r
+        r = ctl(d, "--json", "status")
+        assert json.loads(r.stdout)["state"] == "idle"
+        assert json.loads(ctl(d, "hello").stdout)["server"] == "feslad"
+        assert json.loads(ctl(d, "config").stdout)["instrument"]["servo_rate_hz"] == 20000
+
+
+def test_move_arm_cut_abort():
+    with Daemon() as d:
+        r = ctl(d, "move", "101,100,99")
+        assert r.returncode == 0 and json.loads(r.stdout)["settled"] is True, r
+        r = ctl(d, "move", "--x", "100", "--z", "100")
+        assert json.loads(r.stdout)["target"] == [100.0, 100.0, 100.0], r
+        r = ctl(d, "cut", "--pattern", ARC, "--at-stage", "100,100,100")
+        assert r.returncode == 1 and "not_armed" in r.stderr, r
+        assert json.loads(ctl(d, "arm", "10").stdout)["armed"] is True
+        r = ctl(d, "cut", "--pattern", ARC, "--at-stage", "100,100,100")
+        assert r.returncode == 0 and "done: 916 pulses" in r.stdout and "coverage 100.00 %" in r.stdout, r
+        inline = json.dumps(pattern("arc_front_Tm"))
+        r = ctl(d, "--json", "cut", "--pattern", inline, "--at-pixel", "256,256")
+        assert r.returncode == 0 and json.loads(r.stdout)["status"] == "done", r
+        r = ctl(d, "--json", "cut", "--pattern", os.path.join(os.path.dirname(ARC), "cylinder_open_y.json"),
+                "--at-stage", "100,100,100", "--no-wait")
+        assert json.loads(r.stdout)["status"] == "running", r
+        r = ctl(d, "--json", "abort")
+        assert json.loads(r.stdout)["aborted"] is True, r
+        time.sleep(0.5)
+        assert json.loads(ctl(d, "--json", "status").stdout)["last_cut"]["status"] == "aborted"
+        assert json.loads(ctl(d, "disarm").stdout)["armed"] is False
+
+
+def test_plan_svg_and_csv():
+    with Daemon() as d:
+        out = tempfile.mkdtemp()
+        svg = os.path.join(out, "arc.svg")
+        r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--svg", svg)
+        assert r.returncode == 0 and "916 pulses" in r.stdout, r
+        root = ET.parse(svg).getroot()
+        circles = [e for e in root.iter() if e.tag.endswith("circle")]
+        red = [c for c in circles if c.get("fill") == "#d62728"]
+        assert len(red) == 3 * 916, len(red)  # every predicted pulse, in each of three views
+        assert any(e.tag.endswith("polyline") for e in root.iter())
+        r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--csv", "-")
+        rows = r.stdout.splitlines()
+        assert rows[0] == "t_s,x_um,y_um,z_um,gate,shutter", rows[:2]
+        ref = subprocess.run([os.environ["FESLA_PLAN"], "--format", "csv", ARC], capture_output=True,
+                             text=True).stdout.splitlines()
+        assert len(rows) == len(ref), (len(rows), len(ref))
+        for a, b in zip(rows[1::97], ref[1::97]):  # the same samples as fesla-plan's
+            va, vb = [float(x) for x in a.split(",")], [float(x) for x in b.split(",")]
+            assert all(abs(x - y) < 2e-6 for x, y in zip(va, vb)), (a, b)
+        r = ctl(d, "plan", "--pattern", '{"type": "plane", "normal": [0, 0, 1]}', "--at-stage", "1,2")
+        assert r.returncode == 2 and "--at-stage needs X,Y,Z" in r.stderr, r
+        r = ctl(d, "plan", "--pattern", '{"type": "plane", "normal": [0, 0, 0], "width": 1, "height": 1}')
+        assert r.returncode == 1 and "pattern.normal" in r.stderr, r
+
+
+def test_fault_clear_and_errors():
+    conf = ("[stage]\ndriver = sim\nworld = f\nfault_following_at_s = 0.03\nfault_following_um = 3\n"
+            "[shutter]\ndriver = sim\nworld = f\n[gate]\ndriver = sim\nworld = f\n")
+    with Daemon(conf) as d:
+        ctl(d, "arm", "5")
+        r = ctl(d, "--json", "cut", "--pattern", ARC, "--at-stage", "100,100,100")
+        assert json.loads(r.stdout)["status"] in ("aborted", "failed"), r
+        r = ctl(d, "arm", "5")
+        assert r.returncode == 1 and r.stderr.startswith("feslactl: fault:"), r
+        r = ctl(d, "fault", "clear")
+        assert r.returncode == 0 and json.loads(r.stdout)["cleared"] is True, r
+        assert ctl(d, "fault").returncode == 2
+        r = ctl(d, "acquire", "start", "--path", "x", "--frames", "2")
+        assert r.returncode == 1 and "no [camera]" in r.stderr, r
+
+
+def test_acquire_watch_and_protocols():
+    with Daemon() as d:
+        w = subprocess.Popen([FESLACTL, "--events", d.events, "--endpoint", d.command, "watch", "--json",
+                              "--timeout", "12", "acquire", "protocol"], stdout=subprocess.PIPE, text=True)
+        time.sleep(0.5)
+        r = ctl(d, "acquire", "start", "--path", "a.h5", "--frames", "500", "--interval", "0.04",
+                "--exposure", "5", "--roi", "0,0,128,128")
+        assert r.returncode == 0 and json.loads(r.stdout)["path"].endswith("/a.h5"), r
+        time.sleep(1)
+        r = ctl(d, "--json", "acquire", "stop")
+        assert json.loads(r.stdout)["state"] == "done", r
+        proto = os.path.join(PROTOCOLS, "fig4a_metaphase_plane.json")
+        r = ctl(d, "protocol", "run", proto, "--dry-run")
+        assert r.returncode == 0 and "steps[3]" in r.stdout and "cut" in r.stdout, r
+        r = ctl(d, "protocol", "run", proto)
+        assert r.returncode == 0 and "done" in r.stdout and "pulses" in r.stdout, r
+        lines = [json.loads(l) for l in w.communicate(timeout=30)[0].splitlines()]
+        topics = {l["topic"] for l in lines}
+        assert topics == {"acquire", "protocol"}, topics
+        assert any(l["event"].get("state") == "done" for l in lines if l["topic"] == "protocol")
+        bad = os.path.join(tempfile.mkdtemp(), "bad.json")
+        with open(bad, "w") as f:
+            json.dump({"protocol": 1, "name": "bad", "steps": [{"jump": {}}]}, f)
+        r = ctl(d, "protocol", "run", bad)
+        assert r.returncode == 1 and "steps[0]" in r.stderr, r
+
+
+def test_keygen_opens_a_curve_daemon():
+    tmp = tempfile.mkdtemp()
+    os.chdir(tmp)
+    r = subprocess.run([FESLACTL, "keygen", "server"], capture_output=True, text=True)
+    assert r.returncode == 0
+    r = subprocess.run([FESLACTL, "keygen", "me"], capture_output=True, text=True)
+    line = r.stdout.strip()
+    assert line.endswith(" operator") and len(line.split()[0]) == 40, line
+    assert subprocess.run([FESLACTL, "keygen", "me"], capture_output=True).returncode == 1  # never overwrites
+    assert oct(os.stat("me.key").st_mode & 0o777) == "0o600"
+    with open("clients", "w") as f:
+        f.write(line + "\n")
+    conf = ("[daemon]\nauth = curve\nserver_key = %s/server.key\nclients = %s/clients\n" % (tmp, tmp) +
+            "".join("[%s]\ndriver = sim\nworld = k\n" % s for s in ("stage", "shutter", "gate")))
+    d = Daemon(conf, wait=False)
+    try:
+        time.sleep(1.5)
+        r = ctl(d, "--key", "me.key", "--server-key", "server.pub", "hello")
+        assert r.returncode == 0 and json.loads(r.stdout)["role"] == "operator", (r, d.text())
+        r = ctl(d, "--timeout", "1", "hello")  # no key: no answer
+        assert r.returncode == 3 and "timeout" in r.stderr, r
+    finally:
+        assert d.stop() == 0
+
+
+def test_usage_help_and_no_daemon():
+    for sub in ("plan", "cut", "move", "arm", "acquire", "watch", "protocol", "keygen"):
+        r = subprocess.run([FESLACTL, sub, "--help"], capture_output=True, text=True)
+        assert r.returncode == 0 and r.stdout.startswith("usage: feslactl " + sub), (sub, r)
+    r = subprocess.run([FESLACTL, "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "protocol run FILE" in r.stdout
+    assert subprocess.run([FESLACTL, "teleport"], capture_output=True).returncode == 2
+    assert subprocess.run([FESLACTL, "arm"], capture_output=True).returncode == 2
+    r = subprocess.run([FESLACTL, "--endpoint", "ipc:///tmp/nobody-here", "--timeout", "0.5", "status"],
+                       capture_output=True, text=True)
+    assert r.returncode == 3 and "no reply from feslad" in r.stderr, r
+
+
+if __name__ == "__main__":
+    run_tests([test_status_hello_config, test_move_arm_cut_abort, test_plan_svg_and_csv,
+               test_fault_clear_and_errors, test_acquire_watch_and_protocols,
+               test_keygen_opens_a_curve_daemon, test_usage_help_and_no_daemon])

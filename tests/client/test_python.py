@@ -1,0 +1,86 @@
+"""test_python — the Python package `fesla` against a live feslad --sim, and every shipped
+protocol: each dry-runs, and one runs to completion into a file that reads back."""
+import glob
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "integration"))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "client", "python"))
+import fesla  # noqa: E402
+from harness import Daemon, pattern, run_tests  # noqa: E402
+
+PROTOCOLS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "..", "client", "protocols", "*.json")))
+
+
+def test_client_methods_and_errors():
+    with Daemon() as d:
+        with fesla.Client(d.command, d.events) as c:
+            assert c.hello()["server"] == "feslad"
+            assert c.status()["state"] == "idle"
+            assert c.config()["devices"]["camera"] == "sim"
+            assert c.move(x=101)["target"][0] == 101
+            p = c.plan(pattern("arc_front_Tm"), anchor={"stage": [100, 100, 100]})
+            assert p["pulses"] == 916
+            try:
+                c.cut(pattern("arc_front_Tm"), anchor={"stage": [100, 100, 100]})
+                raise AssertionError("cut without arming")
+            except fesla.Error as e:
+                assert e.code == "not_armed"
+            try:
+                c.plan(dict(pattern("arc_front_Tm"), radius=-1))
+                raise AssertionError("bad radius accepted")
+            except fesla.Error as e:
+                assert e.code == "invalid_argument" and e.field == "pattern.radius", e
+            c.arm(10)
+            evs = c.events(["cut"], timeout=0.3)
+            list(evs)
+            r = c.cut(pattern("arc_front_Tm"), anchor={"stage": [100, 100, 100]})
+            assert r["status"] == "done" and r["pulses"] == r["pulses_counted"]
+            got = [e for t, e in c.events(timeout=1) if t == "cut" and e.get("status") == "done"]
+            assert got and got[-1]["cut_id"] == r["cut_id"], got
+            assert c.abort()["aborted"] is False
+            assert c.disarm()["armed"] is False
+        dead = fesla.Client("ipc:///tmp/nobody-at-all", timeout=0.3)
+        try:
+            dead.status()
+            raise AssertionError("no daemon, no error")
+        except fesla.Error as e:
+            assert e.code == "timeout"
+        dead.close()
+
+
+def test_every_protocol_dry_runs():
+    assert len(PROTOCOLS) >= 6, PROTOCOLS
+    with Daemon() as d:
+        c = fesla.Client(d.command, d.events)
+        for path in PROTOCOLS:
+            r = c.protocol_run(path, dry_run=True)
+            kinds = [s["kind"] for s in r["timeline"]]
+            assert "cut" in kinds and "acquire" in kinds, (path, kinds)
+            cut = [s for s in r["timeline"] if s["kind"] == "cut"][0]
+            assert 0 < cut["duration_s"] < 1, (path, cut)
+            assert r["estimated_s"] > 1
+        c.close()
+
+
+def test_a_protocol_runs_into_a_valid_file():
+    path = [p for p in PROTOCOLS if "fig1e" in p][0]
+    with Daemon() as d:
+        c = fesla.Client(d.command, d.events)
+        r = c.protocol_run(path, wait=True, timeout=120)
+        assert r["state"] == "done" and len(r["cuts"]) == 1 and r["cuts"][0]["status"] == "done", r
+        run = fesla.read_run(r["acquisitions"][0])
+        assert run["format"] == "hdf5" and len(run["frames"]) >= 50
+        assert run["images"].shape[0] == len(run["frames"])
+        cut = run["cuts"][0]
+        assert cut["id"] == r["cuts"][0]["cut_id"] and cut["pulses"] == r["cuts"][0]["pulses"]
+        assert cut["pattern"]["type"] == "arc"
+        assert run["traces"][cut["id"]].shape[1] == 6
+        marks = [json.loads(e["json"]) for e in run["events"] if e["topic"] == "protocol"]
+        assert any(m.get("label") == "cut" for m in marks), marks
+        c.close()
+
+
+if __name__ == "__main__":
+    run_tests([test_client_methods_and_errors, test_every_protocol_dry_runs, test_a_protocol_runs_into_a_valid_file])
