@@ -409,13 +409,17 @@ static void run_cut(struct ctx *c, struct job *j)
         }
         return;
     }
+    /* a picker that keeps a log of its pulses counts them for the record; drain the old ones */
     struct fesla_gate_status g0;
     int counts = in->gate->ops->status(in->gate, &g0, &e) == FESLA_OK;
     {
         struct fesla_pulse old[512];
-        size_t got;
-        while (in->gate->ops->read_pulses(in->gate, old, 512, &got, &e) == FESLA_OK && got)
+        size_t got = 0;
+        int prc;
+        while ((prc = in->gate->ops->read_pulses(in->gate, old, 512, &got, &e)) == FESLA_OK && got)
             ;
+        if (prc == FESLA_E_UNSUPPORTED)
+            counts = 0;
     }
 
     struct run r = {.c = c, .j = j, .P = P};

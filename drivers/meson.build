@@ -1,9 +1,12 @@
 # drivers/: the ABI header, the host's loader, option parsing shared with modules, and one
 # folder per driver family, each built as a loadable module fesla-NAME.so.
 driver_inc = include_directories('.')
-driver_util = static_library('fesla-driver-util', 'options.c',
-  include_directories: driver_inc, pic: true)
-driver_util_dep = declare_dependency(link_with: driver_util, include_directories: driver_inc)
+# options.c: option tables; serial.c: raw serial ports and timed fd I/O; deadman.c: a
+# software dead-man lease for shutters without one.
+driver_util = static_library('fesla-driver-util', 'options.c', 'serial.c', 'deadman.c',
+  include_directories: driver_inc, pic: true, dependencies: dependency('threads'))
+driver_util_dep = declare_dependency(link_with: driver_util, include_directories: driver_inc,
+  dependencies: dependency('threads'))
 
 plugin_dir = get_option('prefix') / get_option('libdir') / 'fesla' / 'drivers'
 build_plugin_dir = meson.current_build_dir()
@@ -18,3 +21,4 @@ loader_dep = declare_dependency(link_with: loader_lib, include_directories: driv
   dependencies: [driver_util_dep, cc.find_library('dl', required: false)])
 
 subdir('sim')
+subdir('pi-gcs')

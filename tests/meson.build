@@ -9,6 +9,7 @@ test_env.set('FESLA_PLAN', fesla_plan.full_path())
 test_env.set('FESLAD', feslad.full_path())
 test_env.set('PYTHONDONTWRITEBYTECODE', '1')
 
+subdir('emulators')
 subdir('patterns')
 subdir('drivers')
 subdir('daemon')
