@@ -22,3 +22,5 @@ loader_dep = declare_dependency(link_with: loader_lib, include_directories: driv
 
 subdir('sim')
 subdir('pi-gcs')
+subdir('uniblitz')
+subdir('sc10')

@@ -1,0 +1,428 @@
+/* test-shutters — the uniblitz and sc10 drivers, through the loader, against shutter-emu on a
+ * pseudo-terminal: what reaches the wire (the emulator's log of its blades and commands), the
+ * state the drivers report, the dead-man lease on the clock, and each fault the emulator can
+ * inject (an interlock, a stuck blade, silence, garbage, a vanished port) as a typed error.
+ * Blade times are 20 ms so that a descheduled test thread still sees each transition.
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include <cmocka.h>
+
+#include "fesla-driver-util.h"
+#include "loader.h"
+
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+static struct fesla_loader *loader;
+
+static int64_t now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
+}
+
+static void sleep_ms(int ms)
+{
+    struct timespec t = {ms / 1000, (ms % 1000) * 1000000L};
+    nanosleep(&t, NULL);
+}
+
+struct emu {
+    pid_t pid;
+    char pty[128], log[256];
+};
+
+/* Start shutter-emu with args (NULL-terminated) plus --log; wait for its "PTY" line. */
+static void emu_start(struct emu *m, ...)
+{
+    const char *argv[32];
+    int n = 0;
+    argv[n++] = getenv("SHUTTER_EMU");
+    va_list ap;
+    va_start(ap, m);
+    const char *a;
+    while ((a = va_arg(ap, const char *)) && n < 28)
+        argv[n++] = a;
+    va_end(ap);
+    snprintf(m->log, sizeof m->log, "/tmp/shutter-emu-%d-%lld.log", (int)getpid(), (long long)now_ns());
+    argv[n++] = "--log";
+    argv[n++] = m->log;
+    argv[n] = NULL;
+    int p[2];
+    assert_int_equal(pipe(p), 0);
+    m->pid = fork();
+    if (m->pid == 0) {
+        dup2(p[1], 1);
+        close(p[0]);
+        execv(argv[0], (char *const *)argv);
+        _exit(127);
+    }
+    close(p[1]);
+    FILE *f = fdopen(p[0], "r");
+    char line[256] = "";
+    assert_non_null(fgets(line, sizeof line, f));
+    fclose(f);
+    assert_int_equal(sscanf(line, "PTY %127s", m->pty), 1);
+}
+
+static void emu_stop(struct emu *m)
+{
+    kill(m->pid, SIGTERM);
+    waitpid(m->pid, NULL, 0);
+    unlink(m->log);
+}
+
+/* The time (CLOCK_MONOTONIC, ns) of the n-th log line containing `event` (0-based), or -1. */
+static int64_t logged(struct emu *m, const char *event, int nth)
+{
+    FILE *f = fopen(m->log, "r");
+    if (!f)
+        return -1;
+    char line[256];
+    int64_t t = -1;
+    while (fgets(line, sizeof line, f)) {
+        double s;
+        char ev[200];
+        if (sscanf(line, "%lf %199[^\n]", &s, ev) == 2 && !strcmp(ev, event) && nth-- == 0) {
+            t = (int64_t)(s * 1e9);
+            break;
+        }
+    }
+    fclose(f);
+    return t;
+}
+
+static int count(struct emu *m, const char *event)
+{
+    int n = 0;
+    while (logged(m, event, n) >= 0)
+        n++;
+    return n;
+}
+
+/* Create module's shutter with "key=value" options (NULL-terminated); rc and e filled. */
+static struct fesla_shutter *shutter(const char *module, int *rc, struct fesla_derr *e, ...)
+{
+    struct fesla_option items[16];
+    static char buf[16][200];
+    size_t n = 0;
+    va_list ap;
+    va_start(ap, e);
+    const char *kv;
+    while ((kv = va_arg(ap, const char *)) && n < 16) {
+        snprintf(buf[n], sizeof buf[n], "%s", kv);
+        char *eq = strchr(buf[n], '=');
+        *eq = 0;
+        items[n].key = buf[n];
+        items[n].value = eq + 1;
+        n++;
+    }
+    va_end(ap);
+    struct fesla_options opts = {n, items};
+    static const struct fesla_host host = {FESLA_HOST_VERSION, NULL, NULL};
+    void *dev = NULL;
+    *rc = fesla_loader_create(loader, module, FESLA_KIND_SHUTTER, &host, "shutter", &opts, &dev, e);
+    return dev;
+}
+
+static int state(struct fesla_shutter *s)
+{
+    struct fesla_shutter_status st;
+    struct fesla_derr e;
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    return st.state;
+}
+
+static char dev_opt[160];
+static const char *device(struct emu *m)
+{
+    snprintf(dev_opt, sizeof dev_opt, "device=%s", m->pty);
+    return dev_opt;
+}
+
+/* ---- uniblitz ------------------------------------------------------------------------------ */
+
+static void test_uniblitz_bytes_reach_the_right_channel(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--uniblitz", "--model", "d3", "--address", "3", "--blade-ms", "20", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("uniblitz", &rc, &e, device(&m), "address=3", "channel=2",
+                                      "open_delay_s=0.02", "close_delay_s=0.02", "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    /* it was told to close at start-up, and nobody knows whether it was open */
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSING);
+    sleep_ms(30);
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSED);
+    int64_t t0 = now_ns();
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    int a = state(s);
+    if (now_ns() - t0 < 15000000)
+        assert_int_equal(a, FESLA_SHUTTER_OPENING);
+    sleep_ms(60);
+    assert_int_equal(state(s), FESLA_SHUTTER_OPEN);
+    int64_t opened = logged(&m, "open 2", 0);
+    assert_true(opened >= t0 + 19000000); /* the emulator's blade took its 20 ms */
+    assert_int_equal(count(&m, "open 1") + count(&m, "open 3"), 0);
+    assert_int_equal(s->ops->close(s, &e), FESLA_OK);
+    sleep_ms(60);
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSED);
+    assert_true(logged(&m, "close 2", 0) > opened);
+    assert_int_equal(count(&m, "ignored 0xc1"), 0);
+    s->ops->destroy(s);
+    /* a driver addressing another unit is ignored by this one */
+    s = shutter("uniblitz", &rc, &e, device(&m), "address=2", "channel=1", "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    sleep_ms(60);
+    assert_int_equal(count(&m, "open 1"), 0);
+    assert_true(count(&m, "ignored 0xa0") == 1); /* 128 + 16*2 + 0 */
+    s->ops->destroy(s);
+    /* "all units" (base 64) and "all channels" (+6) reach every blade */
+    s = shutter("uniblitz", &rc, &e, device(&m), "channel=0", "lease_ms=0", NULL);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    sleep_ms(60);
+    assert_int_equal(count(&m, "open 1"), 1);
+    assert_int_equal(count(&m, "open 3"), 1);
+    s->ops->destroy(s); /* destroy closes */
+    sleep_ms(60);
+    assert_int_equal(count(&m, "close 1"), 1);
+    emu_stop(&m);
+}
+
+static void test_uniblitz_d1_channels(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--uniblitz", "--model", "d1", "--blade-ms", "1", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("uniblitz", &rc, &e, device(&m), "model=vmm-d1", "channel=3", NULL);
+    assert_int_equal(rc, FESLA_E_INVALID);
+    assert_non_null(strstr(e.message, "channel"));
+    assert_non_null(strstr(e.message, "3"));
+    s = shutter("uniblitz", &rc, &e, device(&m), "model=vmm-d1", "channel=2", "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    sleep_ms(40);
+    assert_int_equal(count(&m, "open 2"), 1); /* B: 64 + 4 */
+    assert_int_equal(count(&m, "open 1"), 0);
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
+static void test_uniblitz_lease_closes_without_renew(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--uniblitz", "--blade-ms", "1", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("uniblitz", &rc, &e, device(&m), "open_delay_s=0.001",
+                                      "close_delay_s=0.001", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    int64_t t0 = now_ns();
+    assert_int_equal(s->ops->open(s, 150, &e), FESLA_OK);
+    struct fesla_shutter_status st;
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    assert_true(st.lease_end_ns >= t0 + 149000000 && st.lease_end_ns <= now_ns() + 150000000);
+    /* renewed, it stays open past the first lease */
+    for (int i = 0; i < 4; i++) {
+        sleep_ms(60);
+        assert_int_equal(s->ops->renew(s, &e), FESLA_OK);
+    }
+    assert_int_equal(count(&m, "close 1"), 0);
+    int64_t last = now_ns();
+    sleep_ms(400);
+    int64_t closed = logged(&m, "close 1", 0);
+    assert_true(closed >= last + 149000000);
+    assert_true(closed <= last + 150000000 + 100000000); /* the lease, plus a loaded machine */
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSED);
+    assert_int_equal(s->ops->renew(s, &e), FESLA_E_STATE);
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
+static void test_uniblitz_lost_port(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--uniblitz", "--close-after", "0.3", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("uniblitz", &rc, &e, device(&m), "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    struct fesla_shutter_status st;
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    waitpid(m.pid, NULL, 0); /* the emulator hangs up and exits */
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_E_LOST);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_LOST);
+    assert_non_null(strstr(e.message, m.pty));
+    s->ops->destroy(s); /* safe() on a dead port must not hang or crash */
+    unlink(m.log);
+    /* and a port that is not there at all */
+    s = shutter("uniblitz", &rc, &e, "device=/dev/fesla-no-such-port", NULL);
+    assert_int_equal(rc, FESLA_E_LOST);
+    assert_non_null(strstr(e.message, "/dev/fesla-no-such-port"));
+}
+
+/* ---- sc10 ---------------------------------------------------------------------------------- */
+
+static void test_sc10_open_close_confirmed(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--sc10", "--blade-ms", "20", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("sc10", &rc, &e, device(&m), "open_delay_s=0.02",
+                                      "close_delay_s=0.02", "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(count(&m, "mode 1"), 1);
+    assert_int_equal(count(&m, "enable 1"), 0);
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSED);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    sleep_ms(60);
+    assert_int_equal(state(s), FESLA_SHUTTER_OPEN);
+    assert_int_equal(count(&m, "open 1"), 1);
+    /* ens toggles: a second open must not close it */
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    sleep_ms(60);
+    assert_int_equal(count(&m, "enable 1"), 1);
+    assert_int_equal(count(&m, "close 1"), 0);
+    assert_int_equal(s->ops->close(s, &e), FESLA_OK);
+    assert_int_equal(s->ops->close(s, &e), FESLA_OK);
+    sleep_ms(60);
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSED);
+    assert_int_equal(count(&m, "enable 0"), 1);
+    assert_int_equal(count(&m, "close 1"), 1);
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
+static void test_sc10_interlock_and_stuck_blade(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--sc10", "--interlock", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("sc10", &rc, &e, device(&m), "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_STATE);
+    assert_non_null(strstr(e.message, "interlock"));
+    assert_int_equal(count(&m, "enable 1"), 0);
+    s->ops->destroy(s);
+    emu_stop(&m);
+
+    emu_start(&m, "--sc10", "--stuck", NULL);
+    s = shutter("sc10", &rc, &e, device(&m), "open_delay_s=0.005", "lease_ms=0", NULL);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    sleep_ms(150);
+    struct fesla_shutter_status st;
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    assert_int_equal(st.commanded_open, 1);
+    assert_int_equal(st.state, FESLA_SHUTTER_CLOSED); /* enabled, yet the sensor says shut */
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
+static void test_sc10_lease(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--sc10", "--blade-ms", "1", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("sc10", &rc, &e, device(&m), NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(s->ops->open(s, 200, &e), FESLA_OK);
+    int64_t opened = now_ns();
+    sleep_ms(500);
+    int64_t off = logged(&m, "enable 0", 0);
+    assert_true(off >= opened + 190000000 && off <= opened + 200000000 + 150000000);
+    assert_int_equal(s->ops->renew(s, &e), FESLA_E_STATE);
+    assert_int_equal(state(s), FESLA_SHUTTER_CLOSED);
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
+static void test_sc10_faults_are_typed(void **x)
+{
+    (void)x;
+    struct emu m;
+    int rc;
+    struct fesla_derr e;
+    /* silence after start-up: id?, ens?, mode=1, mode? */
+    emu_start(&m, "--sc10", "--hang-after", "4", NULL);
+    struct fesla_shutter *s = shutter("sc10", &rc, &e, device(&m), "timeout_ms=100", "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    int64_t t0 = now_ns();
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_TIMEOUT);
+    assert_true(now_ns() - t0 < 2000000000LL);
+    assert_non_null(strstr(e.message, "interlock?"));
+    struct fesla_shutter_status st;
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_E_TIMEOUT);
+    s->ops->destroy(s);
+    emu_stop(&m);
+    /* garbage */
+    emu_start(&m, "--sc10", "--garble-after", "4", NULL);
+    s = shutter("sc10", &rc, &e, device(&m), "timeout_ms=100", "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    rc = s->ops->open(s, 0, &e);
+    assert_true(rc == FESLA_E_PROTOCOL || rc == FESLA_E_TIMEOUT);
+    assert_int_equal(count(&m, "enable 1"), 0);
+    s->ops->destroy(s);
+    emu_stop(&m);
+    /* the wrong device: a Uniblitz never answers id? */
+    emu_start(&m, "--uniblitz", NULL);
+    s = shutter("sc10", &rc, &e, device(&m), "timeout_ms=50", NULL);
+    assert_int_equal(rc, FESLA_E_TIMEOUT);
+    assert_non_null(strstr(e.message, "id?"));
+    emu_stop(&m);
+    /* a port that goes away */
+    emu_start(&m, "--sc10", "--close-after", "0.3", NULL);
+    s = shutter("sc10", &rc, &e, device(&m), "lease_ms=0", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    waitpid(m.pid, NULL, 0);
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_E_LOST);
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_LOST);
+    s->ops->destroy(s);
+    unlink(m.log);
+}
+
+int main(void)
+{
+    signal(SIGPIPE, SIG_IGN);
+    loader = fesla_loader_new();
+    struct fesla_derr e = {0, ""};
+    if (fesla_loader_scan(loader, getenv("FESLA_PLUGIN_DIR"), &e) < 1) {
+        fprintf(stderr, "no modules: %s\n", e.message);
+        return 1;
+    }
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_uniblitz_bytes_reach_the_right_channel),
+        cmocka_unit_test(test_uniblitz_d1_channels),
+        cmocka_unit_test(test_uniblitz_lease_closes_without_renew),
+        cmocka_unit_test(test_uniblitz_lost_port),
+        cmocka_unit_test(test_sc10_open_close_confirmed),
+        cmocka_unit_test(test_sc10_interlock_and_stuck_blade),
+        cmocka_unit_test(test_sc10_lease),
+        cmocka_unit_test(test_sc10_faults_are_typed),
+    };
+    int failed = cmocka_run_group_tests(tests, NULL, NULL);
+    fesla_loader_free(loader);
+    return failed;
+}
