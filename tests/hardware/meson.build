@@ -9,3 +9,7 @@ test('shutters', executable('test-shutters', 'test-shutters.c',
     dependencies: [loader_dep, cmocka]),
   suite: 'hardware', env: hardware_env, depends: [uniblitz_module, sc10_module, shutter_emu],
   timeout: 120)
+
+test('hw-cut', python, args: files('test_hw_cut.py'), suite: 'hardware', env: hardware_env,
+  depends: [feslad, sim_module, pi_gcs_module, uniblitz_module, sc10_module, gcs_emu, shutter_emu],
+  timeout: 300, is_parallel: false)

@@ -1,0 +1,203 @@
+"""test_hw_cut — feslad on the real drivers: pi-gcs against the E-727 emulator (pseudo-terminal
+and loopback TCP), sc10 and uniblitz against the shutter emulator, the sim camera.
+
+A cut through the real wire protocols must match the same cut on `feslad --sim` within the
+tolerance, and the emulators' own records (the pulses the picker behind OUT1 passed, the shutter
+commands in order) must agree with what the daemon reports. A controller that garbles, stops
+answering, reports a GCS error or vanishes mid-cut must become a fault with the beam safe: the
+shutter emulator's record ends closed.
+"""
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "integration"))
+from harness import Daemon, events, pattern, run_tests  # noqa: E402
+
+GCS_EMU = os.environ.get("GCS_EMU", "gcs-emu")
+SHUTTER_EMU = os.environ.get("SHUTTER_EMU", "shutter-emu")
+ANCHOR = {"stage": [100, 100, 100]}
+
+
+class Emu:
+    """An emulator process: its device (a pty path or a TCP port) and its log."""
+
+    def __init__(self, exe, *args):
+        fd, self.log = tempfile.mkstemp(prefix="emu-", suffix=".log")
+        os.close(fd)
+        self.proc = subprocess.Popen([exe, "--log", self.log] + list(args), stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        line = self.proc.stdout.readline().split()
+        assert len(line) == 2 and line[0] in ("PTY", "TCP"), (exe, args, line)
+        self.kind, self.where = line
+
+    def lines(self):
+        with open(self.log) as f:
+            return f.read().split("\n")
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        self.proc.stdout.close()
+        os.unlink(self.log)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def pi_link(gcs):
+    if gcs.kind == "PTY":
+        return "transport = serial\ndevice = %s\ntimeout_ms = 300\n" % gcs.where
+    return "transport = tcp\nhost = 127.0.0.1\nport = %s\ntimeout_ms = 300\n" % gcs.where
+
+
+def hw_config(gcs, shutter, shutter_driver="sc10", extra=""):
+    return ("[stage]\ndriver = pi-gcs\n%s\n[gate]\ndriver = pi-gcs\n%s\n"
+            "[shutter]\ndriver = %s\ndevice = %s\n%s\n[camera]\ndriver = sim\n"
+            % (pi_link(gcs), pi_link(gcs), shutter_driver, shutter.where, extra))
+
+
+def waves(gcs):
+    """The emulator's record of finished waves: dicts of samples, gated, pulses, stopped."""
+    out = []
+    for line in gcs.lines():
+        if line.startswith("wave "):
+            out.append({k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", line)})
+    return out
+
+
+def shutter_events(sh, settle=0.1):
+    """What the shutter did (enables, blade opens and closes), commands left out; the blade
+    gets `settle` seconds to finish a move before the record is read."""
+    time.sleep(settle)
+    ev = [line.split(" ", 1)[1] for line in sh.lines() if " " in line]
+    return [e for e in ev if not e.startswith("command")]
+
+
+def blade_closed(ev):
+    """The blade's last move was a close (or it never opened), and so was the last command."""
+    blade = [e for e in ev if e.split()[0] in ("open", "close")]
+    enables = [e for e in ev if e.startswith("enable")]
+    return (not blade or blade[-1].startswith("close")) and (not enables or enables[-1] == "enable 0")
+
+
+def sim_reference(arc):
+    with Daemon() as d:
+        d.ok("arm", seconds=10)
+        return d.ok("cut", pattern=arc, anchor=ANCHOR, timeout=60)
+
+
+def check_cut_matches(gcs, sh, shutter_driver, opened, closed):
+    arc = pattern("arc_front_Tm")
+    ref = sim_reference(arc)
+    with Daemon(hw_config(gcs, sh, shutter_driver)) as d:
+        st = d.ok("status")
+        assert st["state"] == "idle", st
+        d.ok("arm", seconds=10)
+        r = d.ok("cut", pattern=arc, anchor=ANCHOR, timeout=60)
+        assert r["status"] == "done", r
+        # the same plan on both: the same gated pulses, within what servo jitter can move
+        assert abs(r["pulses"] - ref["pulses"]) <= max(2, ref["pulses"] // 100), (r, ref)
+        assert r["err_p99_um"] <= 0.2, r
+        assert r["coverage"] >= 0.999, r
+        # what the emulated picker behind OUT1 passed, counted by the emulator itself
+        w = waves(gcs)
+        assert len(w) == 1 and w[0]["stopped"] == 0 and w[0]["samples"] == w[0]["of"], w
+        assert abs(w[0]["pulses"] - r["pulses"]) <= 1, (w, r)
+        ev = shutter_events(sh)
+        assert opened in ev and ev[-1] == closed, ev
+        assert ev.index(opened) < len(ev) - 1, ev
+        d.ok("disarm")
+        assert d.stop() == 0, d.text()
+    return r
+
+
+def test_cut_over_serial_with_sc10():
+    with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+        check_cut_matches(gcs, sh, "sc10", "open 1", "close 1")
+
+
+def test_cut_over_tcp_with_uniblitz():
+    with Emu(GCS_EMU, "--tcp", "0") as gcs, Emu(SHUTTER_EMU, "--uniblitz") as sh:
+        check_cut_matches(gcs, sh, "uniblitz", "open 1", "close 1")
+
+
+def check_fault_mid_cut(gcs_args, want):
+    """A controller failing from the wave's start on: the cut ends in a fault, the beam safe."""
+    arc = pattern("cylinder_open_y")
+    with Emu(GCS_EMU, "--pty", "--after", "WGO", *gcs_args) as gcs, \
+            Emu(SHUTTER_EMU, "--sc10") as sh:
+        with Daemon(hw_config(gcs, sh)) as d:
+            sub = d.subscriber(("fault", "state"))
+            d.ok("arm", seconds=20)
+            t0 = time.time()
+            r = d.call("cut", pattern=arc, anchor=ANCHOR, timeout=30)
+            took = time.time() - t0
+            res = r.get("result", r)
+            assert not r.get("ok") or res.get("status") != "done", r
+            st = d.ok("status")
+            assert st["state"] == "fault", st
+            text = str(st.get("fault")) + str(r)
+            assert re.search(want, text), (want, text)
+            ev = shutter_events(sh)
+            assert "enable 1" in ev and blade_closed(ev), ev
+            assert took < 10, took
+            # the fault stays until its cause is gone: the controller still fails
+            d.call("fault.clear")
+            assert d.ok("status")["state"] == "fault"
+            faults = events(sub, timeout=1)
+            assert any(t == "fault" for t, _ in faults) or faults == [], faults
+            assert d.stop() == 0, d.text()
+
+
+def test_timeout_mid_cut_is_a_fault():
+    check_fault_mid_cut(["--hang-after", "1"], r"(?i)timeout|no reply")
+
+
+def test_garbled_reply_mid_cut_is_a_fault():
+    check_fault_mid_cut(["--garble-after", "2"], r"(?i)protocol|garbl|reply")
+
+
+def test_controller_gone_mid_cut_is_a_fault():
+    check_fault_mid_cut(["--close-after", "0.05"], r"(?i)lost|gone")
+
+
+def test_gcs_error_is_a_typed_fault():
+    arc = pattern("arc_front_Tm")
+    # error 10: "Controller was stopped by command" (set when the wave is started)
+    with Emu(GCS_EMU, "--pty", "--error-on", "WGO=10") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+        with Daemon(hw_config(gcs, sh)) as d:
+            d.ok("arm", seconds=10)
+            r = d.call("cut", pattern=arc, anchor=ANCHOR, timeout=30)
+            res = r.get("result", r)
+            assert not r.get("ok") or res.get("status") != "done", r
+            text = str(r) + str(d.ok("status").get("fault"))
+            assert re.search(r"GCS error 10\b|error 10\b", text), text
+            assert waves(gcs) == [], gcs.lines()
+            ev = shutter_events(sh)
+            assert blade_closed(ev), ev
+            assert d.stop() == 0, d.text()
+
+
+def test_startup_refuses_a_silent_controller():
+    with Emu(GCS_EMU, "--pty", "--hang-after", "0") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+        d = Daemon(hw_config(gcs, sh), wait=False)
+        rc = d.proc.wait(timeout=30)
+        d.log.close()
+        text = open(d.log_path).read()
+        assert rc != 0, text
+        assert re.search(r"\*IDN\?", text) and re.search(r"(?i)no reply|timeout", text), text
+
+
+if __name__ == "__main__":
+    run_tests([test_cut_over_serial_with_sc10, test_cut_over_tcp_with_uniblitz,
+               test_gcs_error_is_a_typed_fault, test_timeout_mid_cut_is_a_fault,
+               test_garbled_reply_mid_cut_is_a_fault, test_controller_gone_mid_cut_is_a_fault,
+               test_startup_refuses_a_silent_controller])
