@@ -16,6 +16,7 @@
 #include <errno.h>
 #include <stdarg.h>
 #include <fcntl.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -88,10 +89,11 @@ static size_t ome_xml(const struct store *s, char *buf, size_t n, size_t frames,
         i->pixel_um, i->pixel_um, i->interval_s, frames);
     for (size_t p = 0; with_planes && p < s->nplanes; p++) {
         const struct plane *q = &s->planes[p];
-        app(buf, n, &k,
-            "<Plane TheZ=\"0\" TheC=\"0\" TheT=\"%zu\" DeltaT=\"%.6f\" ExposureTime=\"%.6g\" "
-            "PositionX=\"%.6f\" PositionY=\"%.6f\" PositionZ=\"%.6f\"/>",
-            p, q->t, q->exposure, q->x, q->y, q->z);
+        app(buf, n, &k, "<Plane TheZ=\"0\" TheC=\"0\" TheT=\"%zu\" DeltaT=\"%.6f\" ExposureTime=\"%.6g\"", p,
+            q->t, q->exposure);
+        if (isfinite(q->x) && isfinite(q->y) && isfinite(q->z)) /* a camera that knows the stage */
+            app(buf, n, &k, " PositionX=\"%.6f\" PositionY=\"%.6f\" PositionZ=\"%.6f\"", q->x, q->y, q->z);
+        app(buf, n, &k, "/>");
     }
     app(buf, n, &k, "</Pixels></Image></OME>");
     return k;

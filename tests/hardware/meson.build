@@ -4,6 +4,12 @@ hardware_env = test_env
 hardware_env.set('FESLA_PLUGIN_DIR', meson.project_build_root() / 'drivers')
 hardware_env.set('SHUTTER_EMU', shutter_emu.full_path())
 hardware_env.set('GCS_EMU', gcs_emu.full_path())
+arv_fake = find_program('arv-fake-gv-camera-0.8', required: false)
+hardware_deps = [feslad, sim_module, pi_gcs_module, uniblitz_module, sc10_module, gcs_emu, shutter_emu]
+if aravis_dep.found() and arv_fake.found()
+  hardware_env.set('ARV_FAKE', arv_fake.full_path())
+  hardware_deps += aravis_module
+endif
 
 test('shutters', executable('test-shutters', 'test-shutters.c',
     dependencies: [loader_dep, cmocka]),
@@ -11,5 +17,14 @@ test('shutters', executable('test-shutters', 'test-shutters.c',
   timeout: 120)
 
 test('hw-cut', python, args: files('test_hw_cut.py'), suite: 'hardware', env: hardware_env,
-  depends: [feslad, sim_module, pi_gcs_module, uniblitz_module, sc10_module, gcs_emu, shutter_emu],
-  timeout: 300, is_parallel: false)
+  depends: hardware_deps, timeout: 300, is_parallel: false)
+
+# aravis against Debian's fake GigE Vision camera; skipped (exit 77) with the reason when the
+# module or the fake camera is not there, never silently passed.
+if aravis_dep.found() and arv_fake.found()
+  test('aravis', executable('test-aravis', 'test-aravis.c', dependencies: [loader_dep, cmocka, libm]),
+    suite: 'hardware', env: hardware_env, depends: [aravis_module], timeout: 180, is_parallel: false)
+else
+  test('aravis', python, args: ['-c', 'print("skipped: libaravis-dev or aravis-tools (arv-fake-gv-camera-0.8) is not installed"); raise SystemExit(77)'],
+    suite: 'hardware')
+endif

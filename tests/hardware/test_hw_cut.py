@@ -18,6 +18,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from harness import Daemon, events, pattern, run_tests  # noqa: E402
 
 GCS_EMU = os.environ.get("GCS_EMU", "gcs-emu")
+ARV_FAKE = os.environ.get("ARV_FAKE", "")  # set when the aravis module is built
 SHUTTER_EMU = os.environ.get("SHUTTER_EMU", "shutter-emu")
 ANCHOR = {"stage": [100, 100, 100]}
 
@@ -186,6 +187,47 @@ def test_gcs_error_is_a_typed_fault():
             assert d.stop() == 0, d.text()
 
 
+def test_cut_while_filming_with_a_genicam_camera():
+    """The whole instrument on real drivers: pi-gcs, sc10 and aravis on the fake GigE camera;
+    a cut in the middle of a run lands in the HDF5 file beside the frames that saw it."""
+    if not ARV_FAKE:
+        print("skip test_cut_while_filming_with_a_genicam_camera: aravis is not built")
+        return
+    import h5py
+    fake = subprocess.Popen([ARV_FAKE, "-i", "127.0.0.1"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(0.5)
+        with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+            conf = hw_config(gcs, sh).replace("[camera]\ndriver = sim\n",
+                                              "[camera]\ndriver = aravis\ndevice = 127.0.0.1\n"
+                                              "pixel_um = 0.2\n")
+            with Daemon(conf) as d:
+                sub = d.subscriber(("acquire",))
+                r = d.ok("acquire.start", path="genicam", frames=40, interval_s=0.025,
+                         exposure_ms=5, roi=[0, 0, 256, 256], em_gain=1)
+                time.sleep(0.3)
+                d.ok("arm", seconds=10)
+                cut = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR, timeout=60)
+                assert cut["status"] == "done", cut
+                evs = events(sub, timeout=30, until=lambda t, e: e.get("state") in ("done", "failed"))
+                end = [e for _, e in evs if e.get("state") in ("done", "failed")]
+                assert end and end[-1]["state"] == "done", evs[-3:]
+                assert d.stop() == 0, d.text()
+        with h5py.File(r["path"], "r") as f:
+            assert f["images"].shape == (40, 256, 256), f["images"].shape
+            assert f["images"][5].std() > 0  # the fake sensor's ramp, not zeros
+            cuts = f["cuts"]
+            assert len(cuts) == 1
+            first, last = int(cuts["frame_first"][0]), int(cuts["frame_last"][0])
+            assert 0 <= first <= last < 40, (first, last)
+            t = f["frames"]["t_camera_s"][:]
+            assert (t[1:] > t[:-1]).all()
+    finally:
+        fake.kill()
+        fake.wait()
+
+
 def test_startup_refuses_a_silent_controller():
     with Emu(GCS_EMU, "--pty", "--hang-after", "0") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
         d = Daemon(hw_config(gcs, sh), wait=False)
@@ -200,4 +242,4 @@ if __name__ == "__main__":
     run_tests([test_cut_over_serial_with_sc10, test_cut_over_tcp_with_uniblitz,
                test_gcs_error_is_a_typed_fault, test_timeout_mid_cut_is_a_fault,
                test_garbled_reply_mid_cut_is_a_fault, test_controller_gone_mid_cut_is_a_fault,
-               test_startup_refuses_a_silent_controller])
+               test_cut_while_filming_with_a_genicam_camera, test_startup_refuses_a_silent_controller])
