@@ -3,6 +3,7 @@
  *   feslad [--config FILE | --sim] [--command EP] [--events EP] [--data-dir DIR]
  *          [--plugin-dir DIR] [--verbose]
  *   feslad --check-config FILE      validate (exit 0, or 2 naming the offending key)
+ *   feslad --make-safe [--config F] open the beam devices, make them safe, exit (ExecStopPost)
  *   feslad --list-drivers           one line per driver module
  *   feslad --describe NAME          a module's devices and their options
  *   feslad --version | --help
@@ -42,6 +43,7 @@ static int usage(FILE *f, int rc)
             "usage: feslad [--config FILE | --sim] [--command EP] [--events EP] [--data-dir DIR]\n"
             "              [--plugin-dir DIR] [--verbose]\n"
             "       feslad --check-config FILE [--plugin-dir DIR]\n"
+            "       feslad --make-safe [--config FILE] [--plugin-dir DIR]\n"
             "       feslad --list-drivers [--plugin-dir DIR]\n"
             "       feslad --describe NAME [--plugin-dir DIR]\n"
             "       feslad --version | --help\n"
@@ -290,7 +292,7 @@ static void lock_memory(const struct daemon *d)
 int main(int argc, char **argv)
 {
     enum { O_CONFIG = 1, O_SIM, O_COMMAND, O_EVENTS, O_DATA, O_PLUGINS, O_CHECK, O_LIST,
-           O_DESCRIBE, O_VERSION, O_HELP, O_VERBOSE };
+           O_DESCRIBE, O_VERSION, O_HELP, O_VERBOSE, O_SAFE };
     static const struct option longopts[] = {
         {"config", required_argument, 0, O_CONFIG},     {"sim", no_argument, 0, O_SIM},
         {"command", required_argument, 0, O_COMMAND},   {"events", required_argument, 0, O_EVENTS},
@@ -298,10 +300,11 @@ int main(int argc, char **argv)
         {"check-config", required_argument, 0, O_CHECK}, {"list-drivers", no_argument, 0, O_LIST},
         {"describe", required_argument, 0, O_DESCRIBE}, {"version", no_argument, 0, O_VERSION},
         {"help", no_argument, 0, O_HELP},                {"verbose", no_argument, 0, O_VERBOSE},
+        {"make-safe", no_argument, 0, O_SAFE},
         {0, 0, 0, 0}};
     const char *config = NULL, *command = NULL, *events = NULL, *data = NULL, *plugins = NULL,
                *check = NULL, *show = NULL;
-    int sim = 0, list = 0, verbose = 0, c;
+    int sim = 0, list = 0, verbose = 0, make_safe = 0, c;
     while ((c = getopt_long(argc, argv, "hv", longopts, NULL)) != -1) {
         switch (c) {
         case O_CONFIG: config = optarg; break;
@@ -318,6 +321,7 @@ int main(int argc, char **argv)
         case O_HELP: return usage(stdout, 0);
         case 'v':
         case O_VERBOSE: verbose = 1; break;
+        case O_SAFE: make_safe = 1; break;
         default: return usage(stderr, 2);
         }
     }
@@ -350,6 +354,13 @@ int main(int argc, char **argv)
     if (!plugins && d->cfg.daemon.plugin_dir[0])
         dir = d->cfg.daemon.plugin_dir;
     d->plugin_dir = dir;
+    if (make_safe) {
+        int failed = instrument_make_safe(&d->cfg, dir, err, sizeof err);
+        if (failed)
+            fprintf(stderr, "feslad: --make-safe: %d device(s) not reached: %s\n", failed, err);
+        config_free(&d->cfg);
+        return failed ? 1 : 0;
+    }
     if (check) {
         if (instrument_check(&d->cfg, dir, err, sizeof err)) {
             fprintf(stderr, "feslad: %s\n", err);

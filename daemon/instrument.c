@@ -114,6 +114,45 @@ void instrument_safe(struct instrument *in)
         in->camera->ops->safe(in->camera);
 }
 
+int instrument_make_safe(const struct config *c, const char *plugin_dir, char *err, size_t n)
+{
+    struct fesla_loader *l = load(plugin_dir, err, n);
+    if (!l)
+        return 3;
+    static const int order[] = {1, 2, 0}; /* shutter, gate, stage */
+    struct fesla_host host = {FESLA_HOST_VERSION, NULL, host_log};
+    int failed = 0;
+    for (int k = 0; k < 3; k++) {
+        int i = order[k];
+        const char *drv = config_get(c, SECTION[i], "driver");
+        if (!drv)
+            continue;
+        struct fesla_option opts[64];
+        struct fesla_options o = {config_device_options(c, SECTION[i], opts, 64), opts};
+        struct fesla_derr de = {0, ""};
+        void *dev = NULL;
+        if (fesla_loader_create(l, drv, KIND[i], &host, SECTION[i], &o, &dev, &de)) {
+            log_error("[%s] not made safe: %s", SECTION[i], de.message);
+            if (!failed++)
+                snprintf(err, n, "[%s] %s", SECTION[i], de.message);
+            continue;
+        }
+        if (i == 1) {
+            struct fesla_shutter *s = dev;
+            s->ops->safe(s), s->ops->destroy(s);
+        } else if (i == 2) {
+            struct fesla_gate *g = dev;
+            g->ops->safe(g), g->ops->destroy(g);
+        } else {
+            struct fesla_stage *s = dev;
+            s->ops->safe(s), s->ops->destroy(s);
+        }
+        log_info("[%s] %s: made safe", SECTION[i], drv);
+    }
+    fesla_loader_free(l);
+    return failed;
+}
+
 void instrument_close(struct instrument *in)
 {
     instrument_safe(in);

@@ -37,5 +37,10 @@ void instrument_beam_safe(struct instrument *in);
 /* The beam, then motion and the camera. Any thread. */
 void instrument_safe(struct instrument *in);
 void instrument_close(struct instrument *in);
+/* After a crash (systemd's ExecStopPost): open each beam device the config names on its own,
+ * call its safe() and close it; the shutter first, because it is the quickest to reach and
+ * blocks the beam by itself, then the gate, then the stage. A device that cannot be opened does
+ * not stop the others. The number that could not be made safe (0: all); err names the first. */
+int instrument_make_safe(const struct config *c, const char *plugin_dir, char *err, size_t n);
 
 #endif

@@ -4,6 +4,8 @@ hardware_env = test_env
 hardware_env.set('FESLA_PLUGIN_DIR', meson.project_build_root() / 'drivers')
 hardware_env.set('SHUTTER_EMU', shutter_emu.full_path())
 hardware_env.set('GCS_EMU', gcs_emu.full_path())
+hardware_env.set('FESLA_BUILD_ROOT', meson.project_build_root())
+hardware_env.set('FESLA_PREFIX', get_option('prefix'))
 arv_fake = find_program('arv-fake-gv-camera-0.8', required: false)
 hardware_deps = [feslad, sim_module, pi_gcs_module, uniblitz_module, sc10_module, gcs_emu, shutter_emu]
 if aravis_dep.found() and arv_fake.found()
@@ -18,6 +20,10 @@ test('shutters', executable('test-shutters', 'test-shutters.c',
 
 test('hw-cut', python, args: files('test_hw_cut.py'), suite: 'hardware', env: hardware_env,
   depends: hardware_deps, timeout: 300, is_parallel: false)
+
+# what `meson install` deploys: the unit under systemd-analyze verify, users, dirs, udev rules
+test('install', python, args: files('test_install.py'), suite: 'hardware', env: hardware_env,
+  depends: hardware_deps + [feslactl], timeout: 300, is_parallel: false)
 
 # aravis against Debian's fake GigE Vision camera; skipped (exit 77) with the reason when the
 # module or the fake camera is not there, never silently passed.

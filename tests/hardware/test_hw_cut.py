@@ -228,6 +228,46 @@ def test_cut_while_filming_with_a_genicam_camera():
         fake.wait()
 
 
+def test_make_safe_after_a_crash():
+    """feslad killed mid-cut cannot close anything, and its software lease dies with it: the
+    shutter stays open. `feslad --make-safe` (systemd's ExecStopPost) must close it and stop
+    the wave."""
+    arc = pattern("cylinder_open_y")
+    with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+        conf = hw_config(gcs, sh)
+        d = Daemon(conf)
+        try:
+            d.ok("arm", seconds=10)
+            d.sock.send_json({"id": 1, "cmd": "cut", "args": {"pattern": arc, "anchor": ANCHOR}})
+            end = time.time() + 5
+            while time.time() < end and "open 1" not in shutter_events(sh, settle=0.01):
+                pass
+            d.proc.kill()
+            d.proc.wait()
+        finally:
+            d.stop()
+        ev = shutter_events(sh)
+        assert ev[-1] == "open 1", ev  # what a crash leaves behind
+        path = os.path.join(d.dir, "feslad.conf")
+        t0 = time.time()
+        p = subprocess.run([os.environ.get("FESLAD", "feslad"), "--make-safe", "--config", path],
+                           capture_output=True, text=True, timeout=30)
+        assert p.returncode == 0, p.stderr
+        assert time.time() - t0 < 10
+        assert "[shutter] sc10: made safe" in p.stderr and "[stage] pi-gcs: made safe" in p.stderr, p.stderr
+        ev = shutter_events(sh)
+        assert blade_closed(ev), ev
+        assert [w["stopped"] for w in waves(gcs)] == [1], gcs.lines()  # #24 ended the wave
+        # and a device that is not there is named, the others still made safe
+        bad = conf.replace(gcs.where, "/nonexistent/tty")
+        with open(path, "w") as f:
+            f.write(bad)
+        p = subprocess.run([os.environ.get("FESLAD", "feslad"), "--make-safe", "--config", path],
+                           capture_output=True, text=True, timeout=30)
+        assert p.returncode == 1 and "/nonexistent/tty" in p.stderr, p.stderr
+        assert "[shutter] sc10: made safe" in p.stderr, p.stderr
+
+
 def test_startup_refuses_a_silent_controller():
     with Emu(GCS_EMU, "--pty", "--hang-after", "0") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
         d = Daemon(hw_config(gcs, sh), wait=False)
@@ -242,4 +282,5 @@ if __name__ == "__main__":
     run_tests([test_cut_over_serial_with_sc10, test_cut_over_tcp_with_uniblitz,
                test_gcs_error_is_a_typed_fault, test_timeout_mid_cut_is_a_fault,
                test_garbled_reply_mid_cut_is_a_fault, test_controller_gone_mid_cut_is_a_fault,
-               test_cut_while_filming_with_a_genicam_camera, test_startup_refuses_a_silent_controller])
+               test_cut_while_filming_with_a_genicam_camera, test_make_safe_after_a_crash,
+               test_startup_refuses_a_silent_controller])
