@@ -228,6 +228,27 @@ def test_cut_while_filming_with_a_genicam_camera():
         fake.wait()
 
 
+def test_shutter_port_gone_while_idle_is_a_fault():
+    """An unplugged shutter controller while nothing runs: a fault naming it, within the
+    supervisor's idle poll, and it stays until the port is back."""
+    for kind in ("--sc10", "--uniblitz"):
+        with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, kind, "--close-after", "1.5") as sh:
+            driver = kind[2:]
+            with Daemon(hw_config(gcs, sh, driver)) as d:
+                assert d.ok("status")["state"] == "idle"
+                sh.proc.wait(timeout=10)  # the emulator closed its end: the port is gone
+                t0 = time.time()
+                st = d.ok("status")
+                while st["state"] != "fault" and time.time() - t0 < 2:
+                    time.sleep(0.01)
+                    st = d.ok("status")
+                assert st["state"] == "fault", st
+                assert "shutter" in st["fault"]["message"] and st["fault"]["code"] == "lost", st
+                d.call("fault.clear")
+                assert d.ok("status")["state"] == "fault"
+                assert d.stop() == 0, d.text()
+
+
 def test_make_safe_after_a_crash():
     """feslad killed mid-cut cannot close anything, and its software lease dies with it: the
     shutter stays open. `feslad --make-safe` (systemd's ExecStopPost) must close it and stop
@@ -282,5 +303,6 @@ if __name__ == "__main__":
     run_tests([test_cut_over_serial_with_sc10, test_cut_over_tcp_with_uniblitz,
                test_gcs_error_is_a_typed_fault, test_timeout_mid_cut_is_a_fault,
                test_garbled_reply_mid_cut_is_a_fault, test_controller_gone_mid_cut_is_a_fault,
-               test_cut_while_filming_with_a_genicam_camera, test_make_safe_after_a_crash,
+               test_cut_while_filming_with_a_genicam_camera, test_shutter_port_gone_while_idle_is_a_fault,
+               test_make_safe_after_a_crash,
                test_startup_refuses_a_silent_controller])
