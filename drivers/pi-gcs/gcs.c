@@ -54,6 +54,8 @@ int gcs_init(struct gcs *g, struct gcs_link *link, const char *name, int timeout
     pthread_mutex_init(&g->wr, NULL);
     atomic_init(&g->lost, 0);
     atomic_init(&g->stopped, 0);
+    atomic_init(&g->silent, 0);
+    atomic_init(&g->sent, 0);
     return 0;
 }
 
@@ -107,6 +109,7 @@ static int send_raw(struct gcs *g, const char *buf, size_t n, struct fesla_derr 
     pthread_mutex_lock(&g->wr);
     int rc = g->link->ops->write(g->link, buf, n, g->timeout_ms, e);
     pthread_mutex_unlock(&g->wr);
+    atomic_fetch_add(&g->sent, n);
     if (rc && e && e->code == FESLA_E_LOST)
         atomic_store(&g->lost, 1);
     return rc ? e->code : FESLA_OK;

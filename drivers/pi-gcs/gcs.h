@@ -34,6 +34,7 @@ struct gcs {
     atomic_int silent;    /* a reply timed out: fail fast until gcs_probe (message: silent_msg) */
     char silent_msg[256]; /* under tx */
     int dirty;            /* under tx: late bytes may be on the way; drain before the next */
+    atomic_ullong sent;   /* bytes written, for the upload figures in the log */
     char name[64];
 };
 

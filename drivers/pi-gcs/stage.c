@@ -47,6 +47,7 @@ static const struct fesla_option_spec stage_spec[] = {
 
 struct pi_stage {
     struct fesla_stage base;
+    const struct fesla_host *host;
     char name[64];
     struct pi_ctl *c;
     struct stage_opts o;
@@ -237,6 +238,8 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
     if (st->rtr < 1)
         st->rtr = 1;
     struct gcs *g = &st->c->g;
+    int64_t t0 = mono_now_ns();
+    unsigned long long sent0 = atomic_load(&g->sent);
     int rc = gcs_cmd(g, e, "WCL 1 2 3");
     for (int k = 0; k < 3 && !rc; k++)
         rc = wave_table(st, k + 1, w->pos_um, k, w->n, e);
@@ -256,6 +259,15 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
     if (!rc)
         rc = gcs_cmd(g, e, "DRT 1 9 0");
     st->loaded = !rc;
+    if (!rc && st->host && st->host->log) {
+        /* over RS-232 this is what a cut waits for: 115200 baud moves about 11 kB/s */
+        char msg[400];
+        double ms = (double)(mono_now_ns() - t0) * 1e-6;
+        snprintf(msg, sizeof msg, "wave of %zu samples uploaded: %.1f kB in %.1f ms over %s%s", w->n,
+                 (double)(atomic_load(&g->sent) - sent0) / 1e3, ms, g->link->desc,
+                 ms > 1000 ? " (slow: use TCP or USB for cuts)" : "");
+        st->host->log(st->host->data, ms > 1000 ? FESLA_LOG_WARN : FESLA_LOG_DEBUG, st->name, msg);
+    }
     return done_tx(st, rc);
 }
 
@@ -497,10 +509,10 @@ static int startup(struct pi_stage *st, struct fesla_derr *e)
 static int stage_create(const struct fesla_host *host, const char *name, const struct fesla_options *opts,
                         void **out, struct fesla_derr *e)
 {
-    (void)host;
     struct pi_stage *st = calloc(1, sizeof *st);
     if (!st)
         return fesla_fail(e, FESLA_E_NOMEM, "%s: out of memory", name);
+    st->host = host;
     snprintf(st->name, sizeof st->name, "%s", name);
     int rc = fesla_options_parse(stage_spec, opts, &st->o, name, e);
     if (!rc && sscanf(st->o.axes, "%15s %15s %15s", st->ax[0], st->ax[1], st->ax[2]) != 3)
@@ -516,6 +528,13 @@ static int stage_create(const struct fesla_host *host, const char *name, const s
         return rc;
     }
     st->base.ops = &stage_ops;
+    if (host && host->log) {
+        char msg[400];
+        snprintf(msg, sizeof msg, "%.*s over %s; axes %s %s %s, %g..%g / %g..%g / %g..%g um, waves up to %zu points",
+                 (int)strcspn(st->idn, "\n"), st->idn, st->c->g.link->desc, st->ax[0], st->ax[1], st->ax[2],
+                 st->min[0], st->max[0], st->min[1], st->max[1], st->min[2], st->max[2], st->wave_max);
+        host->log(host->data, FESLA_LOG_INFO, name, msg);
+    }
     *out = st;
     return FESLA_OK;
 }
