@@ -62,6 +62,7 @@ struct pi_stage {
     int64_t started_ns;
     double (*rec)[3];
     size_t nrec;
+    char *drr; /* DRR? replies, 1 MiB, allocated on the first read */
 };
 
 #define ST(s) ((struct pi_stage *)(s))
@@ -116,7 +117,7 @@ static void stage_destroy(struct fesla_stage *s)
     struct pi_stage *st = ST(s);
     stage_safe(s);
     pi_ctl_put(st->c);
-    free(st->pos), free(st->lines), free(st->rec);
+    free(st->pos), free(st->lines), free(st->rec), free(st->drr);
     free(st);
 }
 
@@ -347,10 +348,14 @@ static int fetch_records(struct pi_stage *st, struct fesla_derr *e)
         want = cap;
     if (!st->rec && !(st->rec = malloc(cap * sizeof *st->rec)))
         return fesla_fail(e, FESLA_E_NOMEM, "%s: out of memory for the trace", st->name);
-    static char big[1 << 20];
+    const size_t big_n = 1 << 20;
+    if (!st->drr && !(st->drr = malloc(big_n)))
+        return fesla_fail(e, FESLA_E_NOMEM, "%s: out of memory for the trace", st->name);
+    char *big = st->drr;
     while (st->nrec < want) {
-        size_t m = want - st->nrec < 4096 ? want - st->nrec : 4096;
-        if ((rc = gcs_query(&st->c->g, big, sizeof big, e, "DRR? %zu %zu 1 2 3", st->nrec + 1, m)))
+        /* 512 rows keep a reply well inside the link's 64 KiB buffer at any number format */
+        size_t m = want - st->nrec < 512 ? want - st->nrec : 512;
+        if ((rc = gcs_query(&st->c->g, big, big_n, e, "DRR? %zu %zu 1 2 3", st->nrec + 1, m)))
             return rc;
         size_t got = 0;
         for (char *line = big; *line && got < m;) {

@@ -7,15 +7,17 @@
  * (advanced whenever a byte arrives); waves run from the generators' tables one point per servo
  * cycle, drive the trigger output on their TWS points, and feed the data recorder.
  *
- *   gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] [--hang-after N]
+ *   gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] [--hang-after N [--hang-count M]]
  *           [--error-on CMD=CODE] [--close-after S] [--after CMD]
  *
  * --pty prints "PTY /dev/pts/N", --tcp prints "TCP PORT" (0 picks one), then it serves until
- * killed. Faults: every reply after the N-th is garbled; no reply at all after the N-th command;
- * CMD sets CODE when it runs; the connection closes S seconds after it was made (an unplugged
- * controller). --after CMD counts all of these from the first CMD
-(e.g. WGO: the controller fails while a wave runs) instead of from the connection. --log writes one line per finished wave: samples, gated samples, the pulses the
- * picker on output 1 would have passed (16 kHz from the start, 5 us gate delay), stopped or not.
+ * killed. Faults: every reply after the N-th is garbled; no reply at all after the N-th command
+ * (for good, or for M commands and then it answers again: a stall); CMD sets CODE when it runs;
+ * the connection closes S seconds after it was made (an unplugged controller). --after CMD
+ * counts all of these from the first CMD (e.g. WGO: the controller fails while a wave runs)
+ * instead of from the connection. --log writes one line per finished wave: samples, gated
+ * samples, the pulses the picker on output 1 would have passed (16 kHz from the start, 5 us
+ * gate delay), stopped or not.
  */
 #include "emu.h"
 #include "fesla-patterns.h"
@@ -58,7 +60,7 @@ static double (*rec)[3];
 static size_t nrec;
 static int stopped_wave;
 static FILE *logf_;
-static long garble_after = -1, hang_after = -1, replies, commands;
+static long garble_after = -1, hang_after = -1, hang_count = -1, replies, commands;
 static char error_cmd[32];
 static int error_value;
 static double close_after;
@@ -67,6 +69,12 @@ static int armed = 1;      /* counting faults */
 static int64_t armed_ns;
 
 #define now_ns emu_now_ns
+
+/* Silent for this command: after the --hang-after-th, for --hang-count of them (or for good). */
+static int hanging(void)
+{
+    return hang_after >= 0 && commands > hang_after && (hang_count < 0 || commands <= hang_after + hang_count);
+}
 
 static void log_wave(void)
 {
@@ -382,7 +390,7 @@ static void serve(int fd)
             unsigned char ch = (unsigned char)buf[i];
             if (i == start && (ch == 5 || ch == 7 || ch == 9 || ch == 24 || ch == 27)) {
                 commands += armed;
-                if (hang_after >= 0 && commands > hang_after) {
+                if (hanging()) {
                     start = i + 1;
                     continue;
                 }
@@ -406,7 +414,7 @@ static void serve(int fd)
                     (buf[start + al] == ' ' || buf[start + al] == 0))
                     armed = 1, armed_ns = now_ns();
                 commands += armed;
-                if (!(hang_after >= 0 && commands > hang_after)) {
+                if (!hanging()) {
                     command(buf + start);
                     reply(fd);
                 }
@@ -434,6 +442,8 @@ int main(int argc, char **argv)
             garble_after = atol(argv[++i]);
         else if (!strcmp(argv[i], "--hang-after") && i + 1 < argc)
             hang_after = atol(argv[++i]);
+        else if (!strcmp(argv[i], "--hang-count") && i + 1 < argc)
+            hang_count = atol(argv[++i]);
         else if (!strcmp(argv[i], "--close-after") && i + 1 < argc)
             close_after = atof(argv[++i]);
         else if (!strcmp(argv[i], "--after") && i + 1 < argc)
@@ -446,7 +456,7 @@ int main(int argc, char **argv)
             }
         } else {
             fprintf(stderr, "usage: gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] "
-                            "[--hang-after N] [--error-on CMD=CODE] [--close-after S] [--after CMD]\n");
+                            "[--hang-after N [--hang-count M]] [--error-on CMD=CODE] [--close-after S] [--after CMD]\n");
             return 2;
         }
     }

@@ -18,6 +18,9 @@ test('shutters', executable('test-shutters', 'test-shutters.c',
   suite: 'hardware', env: hardware_env, depends: [uniblitz_module, sc10_module, shutter_emu],
   timeout: 120)
 
+test('pi-gcs', executable('test-pi-gcs', 'test-pi-gcs.c', dependencies: [loader_dep, cmocka, libm]),
+  suite: 'hardware', env: hardware_env, depends: [pi_gcs_module, gcs_emu], timeout: 120)
+
 test('hw-cut', python, args: files('test_hw_cut.py'), suite: 'hardware', env: hardware_env,
   depends: hardware_deps, timeout: 300, is_parallel: false)
 

@@ -4,110 +4,19 @@
  * inject (an interlock, a stuck blade, silence, garbage, a vanished port) as a typed error.
  * Blade times are 20 ms so that a descheduled test thread still sees each transition.
  */
-#include <setjmp.h>
-#include <stdarg.h>
-#include <stddef.h>
-#include <stdint.h>
-
-#include <cmocka.h>
-
+#include "emu-proc.h"
 #include "fesla-driver-util.h"
 #include "loader.h"
 
-#include <signal.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <sys/wait.h>
-#include <time.h>
-#include <unistd.h>
-
 static struct fesla_loader *loader;
 
-static int64_t now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
-static void sleep_ms(int ms)
-{
-    struct timespec t = {ms / 1000, (ms % 1000) * 1000000L};
-    nanosleep(&t, NULL);
-}
-
-struct emu {
-    pid_t pid;
-    char pty[128], log[256];
-};
-
-/* Start shutter-emu with args (NULL-terminated) plus --log; wait for its "PTY" line. */
+/* shutter-emu with args (NULL-terminated) */
 static void emu_start(struct emu *m, ...)
 {
-    const char *argv[32];
-    int n = 0;
-    argv[n++] = getenv("SHUTTER_EMU");
     va_list ap;
     va_start(ap, m);
-    const char *a;
-    while ((a = va_arg(ap, const char *)) && n < 28)
-        argv[n++] = a;
+    emu_vstart(m, "SHUTTER_EMU", ap);
     va_end(ap);
-    snprintf(m->log, sizeof m->log, "/tmp/shutter-emu-%d-%lld.log", (int)getpid(), (long long)now_ns());
-    argv[n++] = "--log";
-    argv[n++] = m->log;
-    argv[n] = NULL;
-    int p[2];
-    assert_int_equal(pipe(p), 0);
-    m->pid = fork();
-    if (m->pid == 0) {
-        dup2(p[1], 1);
-        close(p[0]);
-        execv(argv[0], (char *const *)argv);
-        _exit(127);
-    }
-    close(p[1]);
-    FILE *f = fdopen(p[0], "r");
-    char line[256] = "";
-    assert_non_null(fgets(line, sizeof line, f));
-    fclose(f);
-    assert_int_equal(sscanf(line, "PTY %127s", m->pty), 1);
-}
-
-static void emu_stop(struct emu *m)
-{
-    kill(m->pid, SIGTERM);
-    waitpid(m->pid, NULL, 0);
-    unlink(m->log);
-}
-
-/* The time (CLOCK_MONOTONIC, ns) of the n-th log line containing `event` (0-based), or -1. */
-static int64_t logged(struct emu *m, const char *event, int nth)
-{
-    FILE *f = fopen(m->log, "r");
-    if (!f)
-        return -1;
-    char line[256];
-    int64_t t = -1;
-    while (fgets(line, sizeof line, f)) {
-        double s;
-        char ev[200];
-        if (sscanf(line, "%lf %199[^\n]", &s, ev) == 2 && !strcmp(ev, event) && nth-- == 0) {
-            t = (int64_t)(s * 1e9);
-            break;
-        }
-    }
-    fclose(f);
-    return t;
-}
-
-static int count(struct emu *m, const char *event)
-{
-    int n = 0;
-    while (logged(m, event, n) >= 0)
-        n++;
-    return n;
 }
 
 /* Create module's shutter with "key=value" options (NULL-terminated); rc and e filled. */
@@ -146,7 +55,7 @@ static int state(struct fesla_shutter *s)
 static char dev_opt[160];
 static const char *device(struct emu *m)
 {
-    snprintf(dev_opt, sizeof dev_opt, "device=%s", m->pty);
+    snprintf(dev_opt, sizeof dev_opt, "device=%s", m->where);
     return dev_opt;
 }
 
@@ -269,7 +178,7 @@ static void test_uniblitz_lost_port(void **x)
     waitpid(m.pid, NULL, 0); /* the emulator hangs up and exits */
     assert_int_equal(s->ops->status(s, &st, &e), FESLA_E_LOST);
     assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_LOST);
-    assert_non_null(strstr(e.message, m.pty));
+    assert_non_null(strstr(e.message, m.where));
     s->ops->destroy(s); /* safe() on a dead port must not hang or crash */
     unlink(m.log);
     /* and a port that is not there at all */
