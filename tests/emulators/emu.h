@@ -1,5 +1,5 @@
 /* emu.h — what the wire-level emulators share: the clock, a raw pseudo-terminal to serve on,
- * and writes that finish. Header-only: each emulator is one program. */
+ * writes that finish, and line noise to inject. Header-only: each emulator is one program. */
 #ifndef FESLA_EMU_H
 #define FESLA_EMU_H
 
@@ -9,6 +9,7 @@
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -67,6 +68,51 @@ static inline ssize_t emu_read(int fd, void *buf, size_t max, int timeout_ms)
         return 0;
     }
     return got <= 0 ? -1 : got;
+}
+
+/* --noise SEED P: a device on a bad cable. Each reply is, with probability P, replaced by one
+ * of the ways replies go wrong: random bytes of any length (terminators and NULs included),
+ * the reply cut short, or the reply sent twice. xorshift from SEED, so a failure reproduces. */
+struct emu_noise {
+    double p;
+    uint64_t state;
+};
+
+static inline void emu_noise_init(struct emu_noise *z, const char *seed, const char *p)
+{
+    z->state = strtoull(seed, NULL, 10) * 0x9e3779b97f4a7c15ull + 1;
+    z->p = atof(p);
+}
+
+static inline uint64_t emu_noise_next(struct emu_noise *z)
+{
+    z->state ^= z->state << 13, z->state ^= z->state >> 7, z->state ^= z->state << 17;
+    return z->state;
+}
+
+static inline void emu_noise_apply(struct emu_noise *z, char *out, size_t *n, size_t cap)
+{
+    if (!(z->p > 0) || (double)(emu_noise_next(z) % 1000000) >= z->p * 1e6)
+        return;
+    switch (emu_noise_next(z) % 3) {
+    case 0: {
+        size_t k = emu_noise_next(z) % 600;
+        for (size_t i = 0; i < k && i < cap; i++) {
+            uint64_t r = emu_noise_next(z);
+            out[i] = r % 5 == 0 ? '\n' : r % 6 == 0 ? '\r' : r % 7 == 0 ? ' ' : (char)(r >> 8);
+        }
+        *n = k < cap ? k : cap;
+        break;
+    }
+    case 1:
+        *n = *n ? emu_noise_next(z) % *n : 0;
+        break;
+    default:
+        if (*n <= cap / 2) {
+            memcpy(out + *n, out, *n);
+            *n *= 2;
+        }
+    }
 }
 
 #endif

@@ -8,14 +8,15 @@
  * cycle, drive the trigger output on their TWS points, and feed the data recorder.
  *
  *   gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] [--hang-after N [--hang-count M]]
- *           [--error-on CMD=CODE] [--close-after S] [--after CMD]
+ *           [--error-on CMD=CODE] [--close-after S] [--after CMD] [--noise SEED P]
  *
  * --pty prints "PTY /dev/pts/N", --tcp prints "TCP PORT" (0 picks one), then it serves until
  * killed. Faults: every reply after the N-th is garbled; no reply at all after the N-th command
  * (for good, or for M commands and then it answers again: a stall); CMD sets CODE when it runs;
  * the connection closes S seconds after it was made (an unplugged controller). --after CMD
  * counts all of these from the first CMD (e.g. WGO: the controller fails while a wave runs)
- * instead of from the connection. --log writes one line per finished wave: samples, gated
+ * instead of from the connection. --noise corrupts each reply with probability P (random
+ * bytes, cut short, doubled), reproducibly from SEED. --log writes one line per finished wave: samples, gated
  * samples, the pulses the picker on output 1 would have passed (16 kHz from the start, 5 us
  * gate delay), stopped or not.
  */
@@ -356,8 +357,12 @@ static void command(char *line)
     }
 }
 
+static struct emu_noise noise; /* --noise SEED P */
+
 static void reply(int fd)
 {
+    if (armed)
+        emu_noise_apply(&noise, out, &outn, sizeof out);
     if (!outn)
         return;
     replies += armed;
@@ -446,7 +451,10 @@ int main(int argc, char **argv)
             hang_count = atol(argv[++i]);
         else if (!strcmp(argv[i], "--close-after") && i + 1 < argc)
             close_after = atof(argv[++i]);
-        else if (!strcmp(argv[i], "--after") && i + 1 < argc)
+        else if (!strcmp(argv[i], "--noise") && i + 2 < argc) {
+            emu_noise_init(&noise, argv[i + 1], argv[i + 2]);
+            i += 2;
+        } else if (!strcmp(argv[i], "--after") && i + 1 < argc)
             snprintf(after_cmd, sizeof after_cmd, "%s", argv[++i]);
         else if (!strcmp(argv[i], "--error-on") && i + 1 < argc) {
             char *eq = strchr(argv[++i], '=');
@@ -456,7 +464,8 @@ int main(int argc, char **argv)
             }
         } else {
             fprintf(stderr, "usage: gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] "
-                            "[--hang-after N [--hang-count M]] [--error-on CMD=CODE] [--close-after S] [--after CMD]\n");
+                            "[--hang-after N [--hang-count M]] [--error-on CMD=CODE] [--close-after S] [--after CMD] "
+                            "[--noise SEED P]\n");
             return 2;
         }
     }

@@ -4,7 +4,7 @@
  *
  *   shutter-emu --uniblitz [--model d1|d3] [--address N] | --sc10
  *               [--log FILE] [--blade-ms MS] [--interlock] [--stuck]
- *               [--hang-after N] [--garble-after N] [--close-after S]
+ *               [--hang-after N] [--garble-after N] [--close-after S] [--noise SEED P]
  *
  * Prints "PTY /dev/pts/N" and serves until killed. Uniblitz: one byte per command, no reply;
  * the emulated unit has --address (default 0) and answers bytes for it and for all units
@@ -12,7 +12,8 @@
  * "> " prompt; ens toggles, CMD_NOT_DEFINED for what it does not know. The blade follows the
  * enable after --blade-ms (default 2). Faults: an open interlock (the blade stays shut,
  * interlock? = 1), a stuck blade (never opens), no reply after the N-th command, garbage
- * after the N-th reply, hang-up S seconds after start (an unplugged adapter).
+ * after the N-th reply, hang-up S seconds after start (an unplugged adapter), SC10 replies
+ * corrupted with probability P (emu.h).
  *
  * --log writes one line per change, "T_MONO_S EVENT", EVENT one of "open CH", "close CH" (the
  * blade of channel CH, 1-based, after the blade time), "ignored 0xNN", "enable 0|1",
@@ -144,9 +145,12 @@ static void sc10_command(const char *c)
     emit("> ");
 }
 
+static struct emu_noise noise; /* --noise SEED P */
+
 static void sc10_reply(int fd)
 {
     replies++;
+    emu_noise_apply(&noise, out, &outn, sizeof out);
     if (garble_after >= 0 && replies > garble_after)
         for (size_t i = 0; i < outn; i++)
             out[i] = (char)(out[i] ^ 0x5a);
@@ -222,13 +226,16 @@ int main(int argc, char **argv)
             garble_after = atol(argv[++i]);
         else if (!strcmp(a, "--close-after") && v)
             close_after = atof(argv[++i]);
-        else
+        else if (!strcmp(a, "--noise") && v && i + 2 < argc) {
+            emu_noise_init(&noise, argv[i + 1], argv[i + 2]);
+            i += 2;
+        } else
             kind = -2;
     }
     if (kind < 0) {
         fprintf(stderr, "usage: shutter-emu --uniblitz [--model d1|d3] [--address N] | --sc10 "
                         "[--log FILE] [--blade-ms MS] [--interlock] [--stuck] [--hang-after N] "
-                        "[--garble-after N] [--close-after S]\n");
+                        "[--garble-after N] [--close-after S] [--noise SEED P]\n");
         return 2;
     }
     sc10 = kind == 1;

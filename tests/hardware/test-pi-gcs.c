@@ -302,6 +302,67 @@ static void test_garbage_and_loss(void **x)
     unlink(m.log);
 }
 
+/* A typed status with a message, never anything else. */
+static void typed(int rc, const struct fesla_derr *e)
+{
+    assert_true(rc >= FESLA_OK && rc <= FESLA_E_INTERNAL);
+    assert_true(rc != FESLA_E_INTERNAL && rc != FESLA_E_NOMEM);
+    if (rc)
+        assert_true(e->message[0] != 0);
+}
+
+/* A controller on a bad cable: one reply in twenty is random bytes, cut short or doubled.
+ * Whatever happens, every call ends within its timeouts with a typed error or a result that
+ * makes sense, and ASan sees no stray access. Seeds reproduce: gcs-emu --noise SEED 0.05. */
+static void test_noisy_link_never_crashes(void **x)
+{
+    (void)x;
+    make_ramp();
+    int ok_calls = 0, failed_calls = 0, waves = 0;
+    for (int seed = 1; seed <= 48; seed++) {
+        char sd[16];
+        snprintf(sd, sizeof sd, "%d", seed);
+        struct emu m;
+        struct fesla_derr e = {0, ""};
+        int rc;
+        emu_start(&m, "--pty", "--noise", sd, "0.05", NULL);
+        int64_t t0 = now_ns();
+        struct fesla_stage *s = device(FESLA_KIND_STAGE, &m, 0, &rc, &e, "timeout_ms=40", NULL);
+        typed(rc, &e);
+        for (int round = 0; s && round < 8; round++) {
+            struct fesla_stage_status st;
+            rc = s->ops->status(s, &st, &e);
+            typed(rc, &e);
+            if (rc == FESLA_OK)
+                for (int k = 0; k < 3; k++) /* what a good reply says is in range */
+                    assert_true(st.position_um[k] >= -1 && st.position_um[k] <= 201);
+            ok_calls += rc == FESLA_OK, failed_calls += rc != FESLA_OK;
+            if (rc == FESLA_E_TIMEOUT)
+                typed(s->ops->clear_fault(s, &e), &e);
+            double t[3] = {100, 100.5, 100};
+            typed(s->ops->move(s, t, &e), &e);
+            struct fesla_wave w = {200, (const double(*)[3])ramp + 400, ramp_lines + 400};
+            if ((rc = s->ops->load(s, &w, &e)) == FESLA_OK && (rc = s->ops->start(s, 0, NULL, &e)) == FESLA_OK)
+                rc = s->ops->wait(s, 1000, &e);
+            typed(rc, &e);
+            waves += rc == FESLA_OK;
+            static struct fesla_trace_sample tr[RAMP];
+            size_t n = 0;
+            rc = s->ops->read_trace(s, 0, tr, RAMP, &n, &e);
+            typed(rc, &e);
+            assert_true(n <= RAMP);
+            s->ops->safe(s);
+        }
+        if (s)
+            s->ops->destroy(s);
+        assert_true(now_ns() - t0 < 60000000000LL);
+        emu_stop(&m);
+    }
+    printf("# noisy link: %d status calls answered, %d failed typed; %d waves ran\n", ok_calls,
+           failed_calls, waves);
+    assert_true(ok_calls > 0 && failed_calls > 0 && waves > 0); /* every path was taken */
+}
+
 int main(void)
 {
     signal(SIGPIPE, SIG_IGN);
@@ -319,6 +380,7 @@ int main(void)
         cmocka_unit_test(test_abort_stops_the_wave),
         cmocka_unit_test(test_silence_fails_fast_until_it_answers_again),
         cmocka_unit_test(test_garbage_and_loss),
+        cmocka_unit_test(test_noisy_link_never_crashes),
     };
     int failed = cmocka_run_group_tests(tests, NULL, NULL);
     fesla_loader_free(loader);

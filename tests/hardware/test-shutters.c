@@ -312,6 +312,55 @@ static void test_sc10_faults_are_typed(void **x)
     unlink(m.log);
 }
 
+/* The blade's last move in the emulator's record was a close (or it never opened). */
+static int blade_closed(struct emu *m)
+{
+    int opens = count(m, "open 1"), closes = count(m, "close 1");
+    return opens == 0 || (closes > 0 && logged(m, "close 1", closes - 1) > logged(m, "open 1", opens - 1));
+}
+
+/* An SC10 on a bad cable (one reply in ten random, cut short or doubled): every call returns a
+ * typed status, and the driver never says "closed" about a blade that is open. */
+static void test_sc10_noisy_line_never_lies_about_the_blade(void **x)
+{
+    (void)x;
+    int closed_claims = 0, safe_failures = 0;
+    for (int seed = 1; seed <= 24; seed++) {
+        char sd[16];
+        snprintf(sd, sizeof sd, "%d", seed);
+        struct emu m;
+        struct fesla_derr e = {0, ""};
+        int rc;
+        emu_start(&m, "--sc10", "--blade-ms", "1", "--noise", sd, "0.1", NULL);
+        struct fesla_shutter *s = shutter("sc10", &rc, &e, device(&m), "timeout_ms=50", "lease_ms=0", NULL);
+        assert_true(rc >= FESLA_OK && rc < FESLA_E_INTERNAL);
+        for (int round = 0; s && round < 6; round++) {
+            rc = s->ops->open(s, 0, &e);
+            assert_true(rc >= FESLA_OK && rc < FESLA_E_INTERNAL && (rc == 0 || e.message[0]));
+            sleep_ms(5);
+            s->ops->safe(s);
+            sleep_ms(30); /* the blade has settled; nothing moves it now */
+            struct fesla_shutter_status st;
+            rc = s->ops->status(s, &st, &e);
+            assert_true(rc >= FESLA_OK && rc < FESLA_E_INTERNAL && (rc == 0 || e.message[0]));
+            if (rc == FESLA_OK && st.state == FESLA_SHUTTER_CLOSED) {
+                assert_true(blade_closed(&m));
+                closed_claims++;
+            } else if (rc == FESLA_OK) {
+                /* not confirmed closed (a reply lost on the way): the daemon faults on it; a
+                 * false alarm at worst, never a false all-clear */
+                safe_failures++;
+            }
+        }
+        if (s)
+            s->ops->destroy(s);
+        emu_stop(&m);
+    }
+    printf("# noisy SC10: %d closed claims checked against the blade, %d not confirmed closed\n",
+           closed_claims, safe_failures);
+    assert_true(closed_claims > 0);
+}
+
 int main(void)
 {
     signal(SIGPIPE, SIG_IGN);
@@ -330,6 +379,7 @@ int main(void)
         cmocka_unit_test(test_sc10_interlock_and_stuck_blade),
         cmocka_unit_test(test_sc10_lease),
         cmocka_unit_test(test_sc10_faults_are_typed),
+        cmocka_unit_test(test_sc10_noisy_line_never_lies_about_the_blade),
     };
     int failed = cmocka_run_group_tests(tests, NULL, NULL);
     fesla_loader_free(loader);
