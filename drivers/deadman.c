@@ -1,14 +1,9 @@
 /* deadman.c — the software dead-man lease (see deadman.h). */
 #include "deadman.h"
 
-#include <time.h>
+#include "fesla-driver-util.h"
 
-static int64_t now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
+#include <time.h>
 
 static void *run(void *arg)
 {
@@ -20,7 +15,7 @@ static void *run(void *arg)
             continue;
         }
         int64_t end = d->end_ns;
-        if (now_ns() >= end) {
+        if (fesla_now_ns() >= end) {
             d->end_ns = 0;
             pthread_mutex_unlock(&d->mu);
             d->fire(d->arg); /* the lease ran out: close */
@@ -52,7 +47,7 @@ int deadman_start(struct deadman *d, void (*fire)(void *arg), void *arg)
 void deadman_arm(struct deadman *d, int64_t lease_ns)
 {
     pthread_mutex_lock(&d->mu);
-    d->end_ns = now_ns() + lease_ns;
+    d->end_ns = fesla_now_ns() + lease_ns;
     pthread_cond_signal(&d->cv);
     pthread_mutex_unlock(&d->mu);
 }

@@ -20,6 +20,9 @@ int fesla_options_parse(const struct fesla_option_spec *spec, const struct fesla
 int fesla_fail(struct fesla_derr *err, int code, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 
+/* CLOCK_MONOTONIC in nanoseconds: the clock every time in the ABI is on. */
+int64_t fesla_now_ns(void);
+
 const char *fesla_status_name(int code);
 const char *fesla_kind_name(uint32_t kind);
 

@@ -14,6 +14,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <time.h>
 
 int fesla_fail(struct fesla_derr *err, int code, const char *fmt, ...)
 {
@@ -25,6 +26,13 @@ int fesla_fail(struct fesla_derr *err, int code, const char *fmt, ...)
         va_end(ap);
     }
     return code;
+}
+
+int64_t fesla_now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
 }
 
 const char *fesla_status_name(int code)

@@ -77,13 +77,6 @@ struct acam {
 
 #define AC(c) ((struct acam *)(c))
 
-static int64_t mono_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
 /* A GError as a typed failure; the error is freed. */
 static int gfail(struct acam *a, struct fesla_derr *e, GError *g, int code, const char *what)
 {
@@ -371,11 +364,11 @@ static int acam_read_frame(struct fesla_camera *c, struct fesla_frame *f, int ti
     ArvStream *st = g_object_ref(a->stream);
     pthread_mutex_unlock(&a->mu);
     /* popping needs no lock: safe() only drops our reference, and the buffers are ours */
-    int64_t until = mono_ns() + (int64_t)timeout_ms * 1000000;
+    int64_t until = fesla_now_ns() + (int64_t)timeout_ms * 1000000;
     ArvBuffer *buf = NULL;
     int failed = 0;
     for (;;) {
-        int64_t left_us = (until - mono_ns()) / 1000;
+        int64_t left_us = (until - fesla_now_ns()) / 1000;
         buf = left_us > 0 ? arv_stream_timeout_pop_buffer(st, (guint64)left_us) : NULL;
         if (!buf || arv_buffer_get_status(buf) == ARV_BUFFER_STATUS_SUCCESS)
             break;
@@ -429,7 +422,7 @@ static int acam_read_frame(struct fesla_camera *c, struct fesla_frame *f, int ti
     f->width = w, f->height = h;
     f->index = index;
     f->t_camera_s = (double)(ts - a->first_ts) * 1e-9;
-    f->t_start_ns = mono_ns() - age - (int64_t)((exposure + readout) * 1e9);
+    f->t_start_ns = fesla_now_ns() - age - (int64_t)((exposure + readout) * 1e9);
     f->exposure_s = exposure;
     f->stage_um[0] = f->stage_um[1] = f->stage_um[2] = NAN;
     if (index != expected)

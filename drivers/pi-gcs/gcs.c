@@ -68,12 +68,7 @@ void gcs_fini(struct gcs *g)
     pthread_mutex_destroy(&g->wr);
 }
 
-static int64_t now_ms(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec * 1000LL + t.tv_nsec / 1000000;
-}
+static int64_t now_ms(void) { return fesla_now_ns() / 1000000; }
 
 /* A reply fit for a message: control bytes shown as \xNN, at most 40 of them. */
 static const char *printable(const char *r, char *out, size_t n)
@@ -133,7 +128,9 @@ static int begin(struct gcs *g, struct fesla_derr *e)
         return lost(g, e);
     if (atomic_load(&g->silent))
         return fesla_fail(e, FESLA_E_TIMEOUT, "%s", g->silent_msg);
-    if (g->dirty)
+    /* GCS never speaks unasked: bytes left over from the last reply (a reply sent twice, a
+     * line noise burst) mean the link is out of step */
+    if (g->dirty || g->rxn)
         drain(g);
     return FESLA_OK;
 }

@@ -15,13 +15,6 @@
 #include <stdatomic.h>
 #include <time.h>
 
-static inline int64_t mono_now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
 struct pi_link_opts {
     int transport;                 /* 0 tcp, 1 serial, 2 usb */
     char host[FESLA_OPT_STRLEN];

@@ -155,7 +155,7 @@ static int stage_status(struct fesla_stage *s, struct fesla_stage_status *o, str
     o->moving = moving & 7;
     o->wave_running = gens != 0;
     o->wave_sample = gens && st->started
-                         ? (int64_t)((double)(mono_now_ns() - st->started_ns) * 1e-9 * st->o.servo_rate_hz)
+                         ? (int64_t)((double)(fesla_now_ns() - st->started_ns) * 1e-9 * st->o.servo_rate_hz)
                          : -1;
     return done_tx(st, FESLA_OK);
 }
@@ -239,7 +239,7 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
     if (st->rtr < 1)
         st->rtr = 1;
     struct gcs *g = &st->c->g;
-    int64_t t0 = mono_now_ns();
+    int64_t t0 = fesla_now_ns();
     unsigned long long sent0 = atomic_load(&g->sent);
     int rc = gcs_cmd(g, e, "WCL 1 2 3");
     for (int k = 0; k < 3 && !rc; k++)
@@ -263,7 +263,7 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
     if (!rc && st->host && st->host->log) {
         /* over RS-232 this is what a cut waits for: 115200 baud moves about 11 kB/s */
         char msg[400];
-        double ms = (double)(mono_now_ns() - t0) * 1e-6;
+        double ms = (double)(fesla_now_ns() - t0) * 1e-6;
         snprintf(msg, sizeof msg, "wave of %zu samples uploaded: %.1f kB in %.1f ms over %s%s", w->n,
                  (double)(atomic_load(&g->sent) - sent0) / 1e3, ms, g->link->desc,
                  ms > 1000 ? " (slow: use TCP or USB for cuts)" : "");
@@ -288,7 +288,7 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
     if (!rc)
         rc = gcs_cmd(&st->c->g, e, "WGO 1 1 2 1 3 1");
     if (!rc) {
-        st->started_ns = mono_now_ns();
+        st->started_ns = fesla_now_ns();
         st->started = 1;
         st->nrec = 0;
         if (started)
@@ -300,7 +300,7 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
 static int stage_wait(struct fesla_stage *s, int timeout_ms, struct fesla_derr *e)
 {
     struct pi_stage *st = ST(s);
-    int64_t until = mono_now_ns() + (int64_t)timeout_ms * 1000000;
+    int64_t until = fesla_now_ns() + (int64_t)timeout_ms * 1000000;
     for (;;) {
         unsigned gens;
         int rc = hex_mask(st, 9, &gens, e);
@@ -318,7 +318,7 @@ static int stage_wait(struct fesla_stage *s, int timeout_ms, struct fesla_derr *
                 rc = fesla_fail(e, FESLA_E_STATE, "%s: the wave was aborted", st->name);
             return done_tx(st, rc);
         }
-        if (mono_now_ns() >= until)
+        if (fesla_now_ns() >= until)
             return done_tx(st, fesla_fail(e, FESLA_E_TIMEOUT, "%s: wave still running after %d ms",
                                           st->name, timeout_ms));
         struct timespec ts = {0, 500000};

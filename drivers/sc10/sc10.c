@@ -70,13 +70,6 @@ struct sc10 {
 
 #define SC(s) ((struct sc10 *)(s))
 
-static int64_t now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
 static void say(struct sc10 *c, int level, const char *msg)
 {
     if (c->host && c->host->log)
@@ -105,7 +98,7 @@ static int cmd(struct sc10 *c, const char *command, char *out, size_t n, struct 
         snprintf(line, sizeof line, "%s\r", command);
         rc = fesla_fd_write(c->fd, line, strlen(line), (int)c->o.timeout_ms, c->desc, e);
     }
-    int64_t deadline = now_ns() + c->o.timeout_ms * 1000000;
+    int64_t deadline = fesla_now_ns() + c->o.timeout_ms * 1000000;
     while (!rc) {
         buf[len] = 0;
         char *p = strstr(buf, "> ");
@@ -115,7 +108,7 @@ static int cmd(struct sc10 *c, const char *command, char *out, size_t n, struct 
             rc = fesla_fail(e, FESLA_E_PROTOCOL, "%s: %s: no prompt in %zu bytes", c->desc, command, len);
             break;
         }
-        int left = (int)((deadline - now_ns()) / 1000000);
+        int left = (int)((deadline - fesla_now_ns()) / 1000000);
         if (left <= 0) {
             rc = fesla_fail(e, FESLA_E_TIMEOUT, "%s: %s: no answer within %lld ms", c->desc, command,
                             (long long)c->o.timeout_ms);
@@ -180,7 +173,7 @@ static int set_enabled(struct sc10 *c, int on, struct fesla_derr *e)
     int rc = flag(c, "ens?", &now_on, e);
     if (!rc && now_on != on) {
         rc = cmd(c, "ens", NULL, 0, e);
-        c->changed_ns = now_ns();
+        c->changed_ns = fesla_now_ns();
         if (!rc)
             rc = flag(c, "ens?", &now_on, e);
         if (!rc && now_on != on)
@@ -196,7 +189,7 @@ static void sc10_expire(void *arg)
     struct sc10 *c = arg;
     pthread_mutex_lock(&c->mu);
     int64_t end = deadman_end(&c->dm);
-    if (!(end && end > now_ns())) { /* not renewed meanwhile */
+    if (!(end && end > fesla_now_ns())) { /* not renewed meanwhile */
         struct fesla_derr e;
         if (set_enabled(c, 0, &e))
             say(c, FESLA_LOG_ERROR, e.message);
@@ -292,7 +285,7 @@ static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, 
     pthread_mutex_lock(&c->mu);
     int closed = 1;
     int rc = flag(c, "closed?", &closed, e); /* the blade's sensor; the enable is ours */
-    int64_t since = now_ns() - c->changed_ns;
+    int64_t since = fesla_now_ns() - c->changed_ns;
     o->commanded_open = c->enabled && !c->o.external ? 1 : 0;
     if (!closed)
         o->state = o->commanded_open || c->o.external ? FESLA_SHUTTER_OPEN : FESLA_SHUTTER_CLOSING;

@@ -82,13 +82,6 @@ struct ub {
 
 #define UB(s) ((struct ub *)(s))
 
-static int64_t now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
 static void say(struct ub *u, int level, const char *msg)
 {
     if (u->host && u->host->log)
@@ -106,7 +99,7 @@ static int send_byte(struct ub *u, uint8_t b, int open, struct fesla_derr *e)
         return fesla_fail(e, rc, "%s", le.message);
     }
     u->commanded = open;
-    u->changed_ns = now_ns() + (int64_t)(10e9 / (double)u->o.baud);
+    u->changed_ns = fesla_now_ns() + (int64_t)(10e9 / (double)u->o.baud);
     return FESLA_OK;
 }
 
@@ -134,7 +127,7 @@ static void ub_expire(void *arg)
     struct ub *u = arg;
     pthread_mutex_lock(&u->mu);
     int64_t end = deadman_end(&u->dm);
-    if (u->commanded && !(end && end > now_ns())) { /* not renewed meanwhile */
+    if (u->commanded && !(end && end > fesla_now_ns())) { /* not renewed meanwhile */
         struct fesla_derr e;
         if (send_byte(u, u->close_byte, 0, &e))
             say(u, FESLA_LOG_ERROR, e.message);
@@ -216,7 +209,7 @@ static int ub_status(struct fesla_shutter *s, struct fesla_shutter_status *o, st
     memset(o, 0, sizeof *o);
     pthread_mutex_lock(&u->mu);
     int rc = port_check(u, e);
-    int64_t since = now_ns() - u->changed_ns;
+    int64_t since = fesla_now_ns() - u->changed_ns;
     o->commanded_open = u->commanded;
     if (u->commanded)
         o->state = since < (int64_t)(u->o.open_delay_s * 1e9) ? FESLA_SHUTTER_OPENING : FESLA_SHUTTER_OPEN;
