@@ -439,17 +439,17 @@ static void run_cut(struct ctx *c, struct job *j)
     }
     r.dl.on_pulse = keep_pulse;
     r.dl.ctx = &r;
+    /* a line-driven shutter is armed the same way: open() connects it to the line under the
+     * lease, so it follows the plan's shutter line only while this cut runs */
     int64_t lease_ns = m->safety.shutter_lease_ms * 1000000LL, t_open = 0, t_renew = 0;
-    if (!line) {
-        if ((rc = in->shutter->ops->open(in->shutter, (int)m->safety.shutter_lease_ms, &e))) {
-            instrument_beam_safe(in);
-            snprintf(j->reason, sizeof j->reason, "shutter: %s", e.message);
-            fault(c, rc, "shutter: %s", e.message);
-            j->fault = 1;
-            goto out;
-        }
-        t_open = t_renew = mono_ns();
+    if ((rc = in->shutter->ops->open(in->shutter, (int)m->safety.shutter_lease_ms, &e))) {
+        instrument_beam_safe(in);
+        snprintf(j->reason, sizeof j->reason, "shutter: %s", e.message);
+        fault(c, rc, "shutter: %s", e.message);
+        j->fault = 1;
+        goto out;
     }
+    t_open = t_renew = mono_ns();
     if ((rc = in->gate->ops->enable(in->gate, 1, &e))) {
         instrument_beam_safe(in);
         snprintf(j->reason, sizeof j->reason, "gate: %s", e.message);
@@ -522,7 +522,7 @@ static void run_cut(struct ctx *c, struct job *j)
             }
             break;
         }
-        if (!line && now - t_renew > lease_ns / 4) {
+        if (now - t_renew > lease_ns / 4) {
             if ((rc = in->shutter->ops->renew(in->shutter, &e))) {
                 stop_beam(&r, CUT_FAILED, "shutter: %s", e.message);
                 fault(c, rc, "shutter: %s", e.message);
@@ -531,7 +531,7 @@ static void run_cut(struct ctx *c, struct job *j)
             }
             t_renew = now;
         }
-        if (!shutter_checked &&
+        if (!line && !shutter_checked &&
             now - t_open > (int64_t)((P->opt.shutter_open_delay_s + 2e-3) * 1e9)) {
             struct fesla_shutter_status sh;
             struct fesla_derr e2 = {0, ""};
@@ -548,8 +548,7 @@ static void run_cut(struct ctx *c, struct job *j)
     }
     /* the beam path closes in order, then the rest of the record is collected */
     in->gate->ops->enable(in->gate, 0, &e);
-    if (!line)
-        in->shutter->ops->close(in->shutter, &e);
+    in->shutter->ops->close(in->shutter, &e);
     j->t_end_ns = mono_ns();
     j->t_end_unix_ns = unix_ns();
     if (!line)

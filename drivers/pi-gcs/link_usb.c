@@ -119,6 +119,8 @@ static const struct gcs_link_ops usb_ops = {usb_write, usb_read, usb_close};
 struct gcs_link *gcs_usb_open(const char *serial, struct fesla_derr *e)
 {
     struct usb_link *u = calloc(1, sizeof *u);
+    if (!u)
+        return fesla_fail(e, FESLA_E_NOMEM, "usb: out of memory"), NULL;
     u->base.ops = &usb_ops;
     snprintf(u->base.desc, sizeof u->base.desc, "usb %04x:* %s", PI_VENDOR, serial && *serial ? serial : "(first)");
     if (libusb_init(&u->ctx)) {
@@ -143,6 +145,7 @@ struct gcs_link *gcs_usb_open(const char *serial, struct fesla_derr *e)
             continue;
         }
         struct libusb_config_descriptor *cd;
+        u->ep_in = u->ep_out = 0; /* this candidate's own endpoints, not the last one's */
         if (libusb_get_active_config_descriptor(list[i], &cd) == 0) {
             const struct libusb_interface_descriptor *id = &cd->interface[0].altsetting[0];
             for (int k = 0; k < id->bNumEndpoints; k++) {

@@ -9,9 +9,11 @@
  *
  * Modes (mode=): 1 manual, which this driver uses, or, with external = true, 5 (external
  * gate): the blade follows the TTL on the SC10's trigger input while enabled, wired to the
- * stage controller's shutter line, so the shutter opens with hardware timing. Either way the
- * controller has no watchdog of its own: the lease is a software dead-man thread
- * (drivers/deadman.c) that disables it when a lease runs out.
+ * stage controller's shutter line, so the shutter opens with hardware timing. In that mode
+ * open() enables (arms) it and close() and safe() disable it, exactly as in manual mode, so the
+ * line can open the blade only during a cut. Either way the controller has no watchdog of its
+ * own: the lease is a software dead-man thread (drivers/deadman.c) that disables it when a
+ * lease runs out.
  */
 #include "deadman.h"
 #include "fesla-driver-util.h"
@@ -40,7 +42,7 @@ static const struct fesla_option_spec sc10_spec[] = {
     {"baud", FESLA_OPT_INT, offsetof(struct sc10_opts, baud), "9600", 1200, 115200, NULL,
      "the rate: 9600, or 115200 after baud=1"},
     {"external", FESLA_OPT_BOOL, offsetof(struct sc10_opts, external), "false", 0, 0, NULL,
-     "external gate mode: the blade follows the stage's shutter line on the trigger input"},
+     "external gate mode: while a cut has it armed, the blade follows the stage's shutter line on the trigger input"},
     {"open_delay_s", FESLA_OPT_DOUBLE, offsetof(struct sc10_opts, open_delay_s), "0.010", 0, 1,
      NULL, "from enable to a fully open blade (the shutter's data sheet)"},
     {"close_delay_s", FESLA_OPT_DOUBLE, offsetof(struct sc10_opts, close_delay_s), "0.010", 0, 1,
@@ -228,8 +230,6 @@ static int sc10_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr *e
     struct sc10 *c = SC(s);
     if (lease_ms < 0)
         return fesla_fail(e, FESLA_E_INVALID, "%s: open: lease_ms must be >= 0 (got %d)", c->name, lease_ms);
-    if (c->o.external)
-        return fesla_fail(e, FESLA_E_STATE, "%s: open: driven by the trigger line", c->name);
     int64_t lease = lease_ms ? (int64_t)lease_ms * 1000000 : c->default_lease_ns;
     pthread_mutex_lock(&c->mu);
     c->lease_ns = lease;
@@ -270,7 +270,7 @@ static int sc10_close(struct fesla_shutter *s, struct fesla_derr *e)
     struct sc10 *c = SC(s);
     deadman_disarm(&c->dm);
     pthread_mutex_lock(&c->mu);
-    int rc = c->o.external ? FESLA_OK : set_enabled(c, 0, e);
+    int rc = set_enabled(c, 0, e);
     pthread_mutex_unlock(&c->mu);
     return rc;
 }
@@ -286,7 +286,7 @@ static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, 
     int closed = 1;
     int rc = flag(c, "closed?", &closed, e); /* the blade's sensor; the enable is ours */
     int64_t since = fesla_now_ns() - c->changed_ns;
-    o->commanded_open = c->enabled && !c->o.external ? 1 : 0;
+    o->commanded_open = c->enabled && !c->o.external ? 1 : 0; /* external: the line commands */
     if (!closed)
         o->state = o->commanded_open || c->o.external ? FESLA_SHUTTER_OPEN : FESLA_SHUTTER_CLOSING;
     else
@@ -295,7 +295,7 @@ static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, 
                        : FESLA_SHUTTER_CLOSED;
     /* an enabled blade that stays shut past its open time reads CLOSED: the daemon's check
      * after the open delay catches it as "did not open" */
-    o->lease_end_ns = o->commanded_open ? deadman_end(&c->dm) : 0;
+    o->lease_end_ns = c->enabled ? deadman_end(&c->dm) : 0;
     pthread_mutex_unlock(&c->mu);
     return rc;
 }
@@ -328,8 +328,6 @@ static int sc10_start(struct sc10 *c, struct fesla_derr *e)
         rc = cmd(c, "mode?", m, sizeof m, e);
     if (!rc && atoi(m) != (c->o.external ? 5 : 1))
         rc = fesla_fail(e, FESLA_E_PROTOCOL, "%s: mode?: the mode did not take (got \"%s\")", c->desc, m);
-    if (!rc && c->o.external) /* in gate mode the enable connects the trigger input */
-        rc = set_enabled(c, 1, e);
     if (!rc) {
         char msg[200];
         snprintf(msg, sizeof msg, "%s, %s mode", id, c->o.external ? "external gate" : "manual");

@@ -3,8 +3,10 @@
  * Opening takes open_delay_s, closing close_delay_s (blade shutters take milliseconds); a pulse
  * passes only while the blade is fully open. The lease is the hardware watchdog: an open
  * shutter closes by itself lease_ms after the last open or renew, so a host that hangs cannot
- * leave the beam path open. With external = true the shutter follows the stage's trigger line
- * instead of calls (like an SC10 in external gate mode); safe() takes it back and closes it.
+ * leave the beam path open. With external = true the blade follows the stage's shutter line
+ * instead (like an SC10 in external gate mode), but only while armed: open() connects it to the
+ * line under the same lease, close(), safe() and an expired lease disconnect and close it, so a
+ * line that glitches outside a cut, or a host that hangs, cannot open the beam path.
  * fault_stuck makes a blade that no longer moves, to test that the host notices.
  */
 #include "sim.h"
@@ -42,7 +44,8 @@ struct sim_shutter {
     struct fesla_shutter base;
     struct sim_dev d;
     int64_t lease_ns;
-    int commanded;
+    int commanded; /* open, or armed to follow the line */
+    int external;  /* the line drives the blade while armed */
 };
 
 #define SH(s) ((struct sim_shutter *)(s))
@@ -84,12 +87,14 @@ static int shutter_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr
     struct sim_world *w = sh->d.w;
     int64_t called = world_now_ns();
     pthread_mutex_lock(&w->mu);
-    if (w->shutter_external) {
-        pthread_mutex_unlock(&w->mu);
-        return fesla_fail(err, FESLA_E_STATE, "%s: open: driven by the trigger line", sh->d.name);
-    }
     int64_t t = world_stamp(w, called);
-    switch_push(&w->shutter, t, 1);
+    if (sh->external) { /* armed: from now the line decides */
+        w->shutter_external = true;
+        if (w->lines & FESLA_LINE_SHUTTER)
+            switch_push(&w->shutter, t, 1);
+    } else {
+        switch_push(&w->shutter, t, 1);
+    }
     int64_t lease = lease_ms ? (int64_t)lease_ms * 1000000 : sh->lease_ns;
     w->shutter.lease_end_ns = lease ? t + lease : 0;
     sh->lease_ns = lease ? lease : sh->lease_ns;
@@ -136,9 +141,8 @@ static int shutter_status(struct fesla_shutter *s, struct fesla_shutter_status *
     memset(o, 0, sizeof *o);
     pthread_mutex_lock(&w->mu);
     int64_t now = world_now_ns();
-    int cmd = w->shutter_external ? !!(w->lines & FESLA_LINE_SHUTTER)
-                                  : sh->commanded && !(w->shutter.lease_end_ns &&
-                                                       now >= w->shutter.lease_end_ns);
+    int armed = sh->commanded && !(w->shutter.lease_end_ns && now >= w->shutter.lease_end_ns);
+    int cmd = sh->external ? armed && (w->lines & FESLA_LINE_SHUTTER) : armed;
     int phys = switch_on_at(&w->shutter, now);
     if (w->shutter_stuck == 1)
         phys = 1;
@@ -150,7 +154,7 @@ static int shutter_status(struct fesla_shutter *s, struct fesla_shutter_status *
     if (w->shutter_stuck && phys != cmd)
         o->state = phys ? FESLA_SHUTTER_OPEN : FESLA_SHUTTER_CLOSED; /* it will not move */
     o->lease_end_ns = cmd ? w->shutter.lease_end_ns : 0;
-    o->external = w->shutter_external;
+    o->external = sh->external;
     o->open_delay_s = w->shutter.on_delay_s;
     o->close_delay_s = w->shutter.off_delay_s;
     pthread_mutex_unlock(&w->mu);
@@ -194,7 +198,8 @@ static int shutter_create(const struct fesla_host *host, const char *name,
         return fesla_fail(err, FESLA_E_STATE, "%s: world %s already has a shutter", name, o.c.world);
     }
     w->has_shutter = true;
-    w->shutter_external = o.external;
+    sh->external = o.external;
+    w->shutter_external = false; /* until open() arms it */
     w->shutter_stuck = o.stuck;
     w->shutter.on_delay_s = o.open_delay_s;
     w->shutter.off_delay_s = o.close_delay_s;

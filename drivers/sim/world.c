@@ -217,7 +217,8 @@ static void tick(struct sim_world *w)
     }
     /* trigger lines into the shutter and the picker */
     uint8_t changed = lines ^ w->lines;
-    if (changed & FESLA_LINE_SHUTTER && w->shutter_external)
+    if (changed & FESLA_LINE_SHUTTER && w->shutter_external &&
+        !(w->shutter.lease_end_ns && tn >= w->shutter.lease_end_ns)) /* armed, lease running */
         switch_push(&w->shutter, tn, !!(lines & FESLA_LINE_SHUTTER));
     if (changed & FESLA_LINE_GATE && w->gate_external)
         switch_push(&w->gate, tn, !!(lines & FESLA_LINE_GATE));

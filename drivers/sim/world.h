@@ -91,7 +91,7 @@ struct sim_world {
     uint8_t lines;               /* trigger-line outputs this tick */
 
     /* shutter and gate inputs */
-    bool has_shutter, shutter_external;
+    bool has_shutter, shutter_external; /* shutter_external: armed to follow the line now */
     int shutter_stuck;           /* 0 none, 1 stuck open, 2 stuck closed */
     struct sim_switch shutter;
     bool has_gate, gate_external;

@@ -63,6 +63,7 @@ static void run_pattern(const char *file)
     sleep_ms(100);
     struct fesla_wave w = {N, (const double(*)[3])pos, lines};
     assert_int_equal(st->ops->load(st, &w, &e), FESLA_OK);
+    assert_int_equal(sh->ops->open(sh, 10000, &e), FESLA_OK); /* armed: follows the line */
     assert_int_equal(st->ops->start(st, 0, NULL, &e), FESLA_OK);
     assert_int_equal(st->ops->wait(st, 10000, &e), FESLA_OK);
     static struct fesla_pulse pl[65536];

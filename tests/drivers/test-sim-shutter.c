@@ -115,17 +115,32 @@ static void test_external_line(void **x)
         l[i] = i >= 2000 && i < 6000 ? FESLA_LINE_SHUTTER : 0;
     }
     struct fesla_wave w = {N, (const double(*)[3])p, l};
-    assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_STATE); /* the line drives it */
+    /* not armed: the line alone does not open it */
     assert_int_equal(g->ops->load(g, &w, &e), FESLA_OK);
     int64_t t0;
     assert_int_equal(g->ops->start(g, 0, &t0, &e), FESLA_OK);
     struct fesla_shutter_status st;
     while (now_ns() < t0 + 200000000)
         sleep_ms(5);
+    assert_int_equal(state(s, &st), FESLA_SHUTTER_CLOSED);
+    assert_int_equal(g->ops->wait(g, 2000, &e), FESLA_OK);
+    /* armed: it follows the line */
+    assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+    assert_int_equal(state(s, &st), FESLA_SHUTTER_CLOSED); /* the line is low */
+    assert_int_equal(g->ops->start(g, 0, &t0, &e), FESLA_OK);
+    while (now_ns() < t0 + 200000000)
+        sleep_ms(5);
     assert_int_equal(state(s, &st), FESLA_SHUTTER_OPEN);
     assert_int_equal(st.external, 1);
     assert_int_equal(g->ops->wait(g, 2000, &e), FESLA_OK);
     assert_int_equal(state(s, &st), FESLA_SHUTTER_CLOSED);
+    /* an expired lease disconnects it: a 50 ms lease, the line high from 100 ms on */
+    assert_int_equal(s->ops->open(s, 50, &e), FESLA_OK);
+    assert_int_equal(g->ops->start(g, 0, &t0, &e), FESLA_OK);
+    while (now_ns() < t0 + 200000000)
+        sleep_ms(5);
+    assert_int_equal(state(s, &st), FESLA_SHUTTER_CLOSED);
+    assert_int_equal(g->ops->wait(g, 2000, &e), FESLA_OK);
     free(p), free(l);
     g->ops->destroy(g);
     s->ops->destroy(s);

@@ -268,6 +268,36 @@ static void test_sc10_lease(void **x)
     emu_stop(&m);
 }
 
+/* External gate mode: the blade follows the trigger input only while enabled, so the driver
+ * keeps it disabled except between open() and close() (or the lease's end). */
+static void test_sc10_external_mode_is_armed_per_cut(void **x)
+{
+    (void)x;
+    struct emu m;
+    emu_start(&m, "--sc10", NULL);
+    int rc;
+    struct fesla_derr e;
+    struct fesla_shutter *s = shutter("sc10", &rc, &e, device(&m), "external=true", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(count(&m, "mode 5"), 1);
+    assert_int_equal(count(&m, "enable 1"), 0); /* idle: not connected to the line */
+    struct fesla_shutter_status st;
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    assert_true(st.external && st.lease_end_ns == 0);
+    assert_int_equal(s->ops->open(s, 150, &e), FESLA_OK);
+    assert_int_equal(count(&m, "enable 1"), 1);
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    assert_true(st.lease_end_ns > now_ns());
+    assert_int_equal(s->ops->close(s, &e), FESLA_OK);
+    assert_int_equal(count(&m, "enable 0"), 1);
+    assert_int_equal(s->ops->open(s, 150, &e), FESLA_OK); /* the next cut arms it again */
+    assert_int_equal(count(&m, "enable 1"), 2);
+    sleep_ms(400); /* no renew: the lease disconnects it */
+    assert_int_equal(count(&m, "enable 0"), 2);
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
 static void test_sc10_faults_are_typed(void **x)
 {
     (void)x;
@@ -378,6 +408,7 @@ int main(void)
         cmocka_unit_test(test_sc10_open_close_confirmed),
         cmocka_unit_test(test_sc10_interlock_and_stuck_blade),
         cmocka_unit_test(test_sc10_lease),
+        cmocka_unit_test(test_sc10_external_mode_is_armed_per_cut),
         cmocka_unit_test(test_sc10_faults_are_typed),
         cmocka_unit_test(test_sc10_noisy_line_never_lies_about_the_blade),
     };

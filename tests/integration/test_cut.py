@@ -186,6 +186,22 @@ def test_stuck_shutters():
         assert_fault_latched(d, "did not open")
 
 
+def test_line_driven_shutter_is_armed_for_every_cut():
+    """A shutter on the stage's shutter line (external = true) follows the line only while a
+    cut has armed it: every cut delivers what it reports, and between cuts it stays shut."""
+    with Daemon(sim_config(shutter="external = true")) as d:
+        arc = pattern("arc_front_Tm")
+        for _ in range(3):
+            d.ok("arm", seconds=10)
+            r = d.ok("cut", pattern=arc, anchor=ANCHOR)
+            assert r["status"] == "done", r
+            assert r["pulses"] == r["pulses_counted"] > 900, r  # the picker saw them through
+            st = d.ok("status")
+            assert st["shutter_state"] == "closed" and st["armed"] and st["fault"] is None, st
+        d.ok("disarm")
+        assert d.stop() == 0, d.text()
+
+
 def test_dwell_guard_refuses_plans():
     with Daemon(sim_config(safety="dwell_speed_um_s = 20000\ndwell_ms = 2")) as d:
         d.ok("arm", seconds=10)
@@ -199,4 +215,4 @@ if __name__ == "__main__":
                test_abort_closes_the_beam_within_a_servo_period, test_disarm_mid_cut,
                test_arming_expires, test_following_error_faults_and_latches,
                test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
-               test_dwell_guard_refuses_plans])
+               test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans])
