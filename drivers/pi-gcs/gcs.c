@@ -50,6 +50,7 @@ int gcs_init(struct gcs *g, struct gcs_link *link, const char *name, int timeout
     g->link = link;
     g->timeout_ms = timeout_ms;
     snprintf(g->name, sizeof g->name, "%s", name);
+    snprintf(g->where, sizeof g->where, "%s", link->desc);
     pthread_mutex_init(&g->tx, NULL);
     pthread_mutex_init(&g->wr, NULL);
     atomic_init(&g->lost, 0);
@@ -66,6 +67,24 @@ void gcs_fini(struct gcs *g)
     g->link = NULL;
     pthread_mutex_destroy(&g->tx);
     pthread_mutex_destroy(&g->wr);
+}
+
+void gcs_replace_link(struct gcs *g, struct gcs_link *link)
+{
+    pthread_mutex_lock(&g->tx);
+    pthread_mutex_lock(&g->wr);
+    struct gcs_link *old = g->link;
+    g->link = link;
+    snprintf(g->where, sizeof g->where, "%s", link->desc);
+    g->rxn = 0;
+    g->dirty = 1;
+    atomic_store(&g->silent, 0);
+    atomic_store(&g->stopped, 0);
+    atomic_store(&g->lost, 0);
+    pthread_mutex_unlock(&g->wr);
+    pthread_mutex_unlock(&g->tx);
+    if (old)
+        old->ops->close(old);
 }
 
 static int64_t now_ms(void) { return fesla_now_ns() / 1000000; }
@@ -94,20 +113,21 @@ int gcs_bad_reply(struct gcs *g, struct fesla_derr *e, const char *what, const c
 
 static int lost(struct gcs *g, struct fesla_derr *e)
 {
-    return fesla_fail(e, FESLA_E_LOST, "%s: the controller is gone (%s)", g->name, g->link->desc);
+    return fesla_fail(e, FESLA_E_LOST, "%s: the controller is gone (%s)", g->name, g->where);
 }
 
 static int send_raw(struct gcs *g, const char *buf, size_t n, struct fesla_derr *e)
 {
     if (atomic_load(&g->lost))
         return lost(g, e);
+    struct fesla_derr le = {0, ""};
     pthread_mutex_lock(&g->wr);
-    int rc = g->link->ops->write(g->link, buf, n, g->timeout_ms, e);
+    int rc = g->link->ops->write(g->link, buf, n, g->timeout_ms, &le);
     pthread_mutex_unlock(&g->wr);
     atomic_fetch_add(&g->sent, n);
-    if (rc && e && e->code == FESLA_E_LOST)
+    if (rc && le.code == FESLA_E_LOST)
         atomic_store(&g->lost, 1);
-    return rc ? e->code : FESLA_OK;
+    return rc ? fesla_fail(e, le.code, "%s: %s", g->name, le.message) : FESLA_OK;
 }
 
 /* Drop what arrived late (a reply to a question given up on); bounded, since a port that never
@@ -173,11 +193,12 @@ static int read_reply(struct gcs *g, const char *what, char *out, size_t n, stru
             g->rxn = 0;
             return out_of_step(g, fesla_fail(e, FESLA_E_PROTOCOL, "%s: %s: a reply without an end", g->name, what));
         }
-        int got = g->link->ops->read(g->link, g->rx + g->rxn, sizeof g->rx - g->rxn, (int)left, e);
+        struct fesla_derr le = {0, ""};
+        int got = g->link->ops->read(g->link, g->rx + g->rxn, sizeof g->rx - g->rxn, (int)left, &le);
         if (got < 0) {
-            if (e && e->code == FESLA_E_LOST)
+            if (le.code == FESLA_E_LOST)
                 atomic_store(&g->lost, 1);
-            return e ? e->code : FESLA_E_IO;
+            return fesla_fail(e, le.code, "%s: %s: %s", g->name, what, le.message);
         }
         g->rxn += (size_t)got;
     }

@@ -36,10 +36,15 @@ struct gcs {
     int dirty;            /* under tx: late bytes may be on the way; drain before the next */
     atomic_ullong sent;   /* bytes written, for the upload figures in the log */
     char name[64];
+    char where[160];      /* the link's description, kept here so that messages never touch a
+                           * link being replaced */
 };
 
 int gcs_init(struct gcs *g, struct gcs_link *link, const char *name, int timeout_ms);
 void gcs_fini(struct gcs *g);
+/* Put a fresh link in place of a lost one (tx and wr are taken, so no transaction sees the
+ * swap); the old one is closed. The silence, the stray bytes and the loss are forgotten. */
+void gcs_replace_link(struct gcs *g, struct gcs_link *link);
 
 /* A command, then ERR?: FESLA_OK, or the GCS error as a typed one. Holds tx itself. */
 int gcs_cmd(struct gcs *g, struct fesla_derr *e, const char *fmt, ...) __attribute__((format(printf, 3, 4)));

@@ -22,6 +22,39 @@ static void key_of(const struct pi_link_opts *o, char *k, size_t n)
         snprintf(k, n, "usb %s", o->usb_serial);
 }
 
+/* A link as the options say, errors naming the device. */
+static struct gcs_link *open_link(const struct pi_link_opts *o, const char *name, struct fesla_derr *e)
+{
+    struct gcs_link *l = NULL;
+    if (o->transport == 0 && !o->host[0])
+        fesla_fail(e, FESLA_E_INVALID, "%s: host: needed for transport = tcp (got nothing)", name);
+    else if (o->transport == 1 && !o->device[0])
+        fesla_fail(e, FESLA_E_INVALID, "%s: device: needed for transport = serial (got nothing)", name);
+    else if (o->transport == 0)
+        l = gcs_tcp_open(o->host, (int)o->port, (int)o->timeout_ms, e);
+    else if (o->transport == 1)
+        l = gcs_serial_open(o->device, (int)o->baud, e);
+    else
+        l = gcs_usb_open(o->usb_serial, e);
+    if (!l && e && strncmp(e->message, name, strlen(name))) { /* name the device */
+        char m[sizeof e->message];
+        snprintf(m, sizeof m, "%s: %.200s", name, e->message);
+        memcpy(e->message, m, sizeof m);
+    }
+    return l;
+}
+
+int pi_ctl_reconnect(struct pi_ctl *c, struct fesla_derr *e)
+{
+    if (!atomic_load(&c->g.lost))
+        return FESLA_OK;
+    struct gcs_link *l = open_link(&c->opts, c->name, e);
+    if (!l)
+        return e->code;
+    gcs_replace_link(&c->g, l);
+    return FESLA_OK;
+}
+
 struct pi_ctl *pi_ctl_get(const struct pi_link_opts *o, const char *name, struct fesla_derr *e)
 {
     char key[200];
@@ -40,27 +73,18 @@ struct pi_ctl *pi_ctl_get(const struct pi_link_opts *o, const char *name, struct
     struct gcs_link *l = NULL;
     if (slot < 0)
         fesla_fail(e, FESLA_E_INVALID, "%s: too many PI controllers", name);
-    else if (o->transport == 0 && !o->host[0])
-        fesla_fail(e, FESLA_E_INVALID, "%s: host: needed for transport = tcp (got nothing)", name);
-    else if (o->transport == 1 && !o->device[0])
-        fesla_fail(e, FESLA_E_INVALID, "%s: device: needed for transport = serial (got nothing)", name);
-    else if (o->transport == 0)
-        l = gcs_tcp_open(o->host, (int)o->port, (int)o->timeout_ms, e);
-    else if (o->transport == 1)
-        l = gcs_serial_open(o->device, (int)o->baud, e);
     else
-        l = gcs_usb_open(o->usb_serial, e);
-    if (!l) {
+        l = open_link(o, name, e);
+    struct pi_ctl *c = l ? calloc(1, sizeof *c) : NULL;
+    if (!c) {
         pthread_mutex_unlock(&registry_mu);
-        if (e && strncmp(e->message, name, strlen(name))) { /* name the device */
-            char m[sizeof e->message];
-            snprintf(m, sizeof m, "%s: %.200s", name, e->message);
-            memcpy(e->message, m, sizeof m);
-        }
+        if (l)
+            l->ops->close(l), fesla_fail(e, FESLA_E_NOMEM, "%s: out of memory", name);
         return NULL;
     }
-    struct pi_ctl *c = calloc(1, sizeof *c);
     snprintf(c->key, sizeof c->key, "%s", key);
+    snprintf(c->name, sizeof c->name, "%s", name);
+    c->opts = *o;
     c->refs = 1;
     gcs_init(&c->g, l, name, (int)o->timeout_ms);
     registry[slot] = c;

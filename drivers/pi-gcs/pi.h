@@ -42,7 +42,8 @@ struct pi_link_opts {
 extern const char *const pi_transports[];
 
 struct pi_ctl {
-    char key[200];
+    char key[200], name[64];
+    struct pi_link_opts opts;      /* to connect again */
     int refs;
     struct gcs g;
     /* the gate's part: whether the picker may follow the wave's trigger points */
@@ -54,6 +55,9 @@ struct pi_ctl {
 /* Connect (or share) the controller named by these options. */
 struct pi_ctl *pi_ctl_get(const struct pi_link_opts *o, const char *name, struct fesla_derr *e);
 void pi_ctl_put(struct pi_ctl *c);
+/* A lost controller (unplugged, rebooted, its TCP connection dropped): connect again with the
+ * same options. FESLA_OK if it was not lost or is back. */
+int pi_ctl_reconnect(struct pi_ctl *c, struct fesla_derr *e);
 /* Drive the gate's output low and forget its trigger points, now if the link is free, else as
  * soon as the transaction under way ends. Any thread. */
 void pi_ctl_gate_off(struct pi_ctl *c);

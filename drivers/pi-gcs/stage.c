@@ -265,7 +265,7 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
         char msg[400];
         double ms = (double)(fesla_now_ns() - t0) * 1e-6;
         snprintf(msg, sizeof msg, "wave of %zu samples uploaded: %.1f kB in %.1f ms over %s%s", w->n,
-                 (double)(atomic_load(&g->sent) - sent0) / 1e3, ms, g->link->desc,
+                 (double)(atomic_load(&g->sent) - sent0) / 1e3, ms, g->where,
                  ms > 1000 ? " (slow: use TCP or USB for cuts)" : "");
         st->host->log(st->host->data, ms > 1000 ? FESLA_LOG_WARN : FESLA_LOG_DEBUG, st->name, msg);
     }
@@ -412,9 +412,27 @@ static int stage_read_trace(struct fesla_stage *s, size_t first, struct fesla_tr
     return done_tx(st, FESLA_OK);
 }
 
+static int startup(struct pi_stage *st, struct fesla_derr *e);
+
 static int stage_clear_fault(struct fesla_stage *s, struct fesla_derr *e)
 {
     struct pi_stage *st = ST(s);
+    if (atomic_load(&st->c->g.lost)) {
+        /* back after a loss: connect again and check it is the same controller, set up as
+         * before (axes, servo, referencing, range) */
+        char idn[sizeof st->idn];
+        memcpy(idn, st->idn, sizeof idn);
+        int rc = pi_ctl_reconnect(st->c, e);
+        if (!rc)
+            rc = startup(st, e);
+        if (!rc && strcmp(idn, st->idn))
+            rc = fesla_fail(e, FESLA_E_STATE, "%s: a different controller answers (%.*s): restart feslad",
+                            st->name, (int)strcspn(st->idn, "\n"), st->idn);
+        if (rc)
+            return done_tx(st, rc);
+        if (st->host && st->host->log)
+            st->host->log(st->host->data, FESLA_LOG_INFO, st->name, "connected again");
+    }
     int code = 0;
     pthread_mutex_lock(&st->c->g.tx);
     int rc = gcs_probe(&st->c->g, &code, e); /* the error the fault left is cleared with it */
@@ -536,7 +554,7 @@ static int stage_create(const struct fesla_host *host, const char *name, const s
     if (host && host->log) {
         char msg[400];
         snprintf(msg, sizeof msg, "%.*s over %s; axes %s %s %s, %g..%g / %g..%g / %g..%g um, waves up to %zu points",
-                 (int)strcspn(st->idn, "\n"), st->idn, st->c->g.link->desc, st->ax[0], st->ax[1], st->ax[2],
+                 (int)strcspn(st->idn, "\n"), st->idn, st->c->g.where, st->ax[0], st->ax[1], st->ax[2],
                  st->min[0], st->max[0], st->min[1], st->max[1], st->min[2], st->max[2], st->wave_max);
         host->log(host->data, FESLA_LOG_INFO, name, msg);
     }

@@ -68,6 +68,7 @@ struct sc10 {
     int64_t changed_ns; /* when it was last enabled or disabled */
     int lost;           /* a failure that ended the link, FESLA_OK if none */
     char lost_msg[256];
+    int64_t retry_ns;   /* the last try to open a lost port again */
 };
 
 #define SC(s) ((struct sc10 *)(s))
@@ -275,6 +276,32 @@ static int sc10_close(struct fesla_shutter *s, struct fesla_derr *e)
     return rc;
 }
 
+static int sc10_start(struct sc10 *c, struct fesla_derr *e);
+
+/* A lost port may come back: the adapter plugged in again gets the same name from udev. Try to
+ * open it at most twice a second and set the controller up as at the start (id?, disabled, the
+ * mode); until that succeeds it stays lost. mu held. */
+static void try_reconnect(struct sc10 *c)
+{
+    int64_t now = fesla_now_ns();
+    if (!c->lost || now - c->retry_ns < 500000000)
+        return;
+    c->retry_ns = now;
+    struct fesla_derr le;
+    int fd = fesla_serial_open(c->o.device, (int)c->o.baud, c->desc, &le);
+    if (fd < 0)
+        return;
+    close(c->fd);
+    c->fd = fd;
+    c->lost = FESLA_OK;
+    if (sc10_start(c, &le) == FESLA_OK) {
+        say(c, FESLA_LOG_INFO, "the port is back: disabled");
+    } else if (!c->lost) {
+        c->lost = FESLA_E_LOST; /* not usable yet: keep trying */
+        snprintf(c->lost_msg, sizeof c->lost_msg, "%s", le.message);
+    }
+}
+
 static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, struct fesla_derr *e)
 {
     struct sc10 *c = SC(s);
@@ -283,6 +310,7 @@ static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, 
     o->open_delay_s = c->o.open_delay_s;
     o->close_delay_s = c->o.close_delay_s;
     pthread_mutex_lock(&c->mu);
+    try_reconnect(c);
     int closed = 1;
     int rc = flag(c, "closed?", &closed, e); /* the blade's sensor; the enable is ours */
     int64_t since = fesla_now_ns() - c->changed_ns;

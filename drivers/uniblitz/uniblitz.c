@@ -78,6 +78,7 @@ struct ub {
     int64_t changed_ns;   /* when that byte had left (CLOCK_MONOTONIC) */
     int lost;             /* FESLA_OK or the port's failure */
     char lost_msg[256];
+    int64_t retry_ns;     /* the last try to open a lost port again */
 };
 
 #define UB(s) ((struct ub *)(s))
@@ -120,6 +121,25 @@ static int port_check(struct ub *u, struct fesla_derr *e)
         }
     }
     return FESLA_OK;
+}
+
+/* A lost port may come back: the adapter plugged in again gets the same name from udev. Try to
+ * open it at most twice a second; once it opens, the first thing it hears is a close. mu held. */
+static void try_reconnect(struct ub *u)
+{
+    int64_t now = fesla_now_ns();
+    if (!u->lost || now - u->retry_ns < 500000000)
+        return;
+    u->retry_ns = now;
+    struct fesla_derr le;
+    int fd = fesla_serial_open(u->o.device, (int)u->o.baud, u->desc, &le);
+    if (fd < 0)
+        return;
+    close(u->fd);
+    u->fd = fd;
+    u->lost = FESLA_OK;
+    if (send_byte(u, u->close_byte, 0, &le) == FESLA_OK)
+        say(u, FESLA_LOG_INFO, "the port is back: closed");
 }
 
 static void ub_expire(void *arg)
@@ -208,6 +228,7 @@ static int ub_status(struct fesla_shutter *s, struct fesla_shutter_status *o, st
     struct ub *u = UB(s);
     memset(o, 0, sizeof *o);
     pthread_mutex_lock(&u->mu);
+    try_reconnect(u);
     int rc = port_check(u, e);
     int64_t since = fesla_now_ns() - u->changed_ns;
     o->commanded_open = u->commanded;

@@ -302,6 +302,41 @@ static void test_garbage_and_loss(void **x)
     unlink(m.log);
 }
 
+/* A controller that drops the connection (rebooted, cable out and in) is lost until fault.clear
+ * connects again, checks it is the same controller and sets it up as before. */
+static void test_lost_then_back(void **x)
+{
+    (void)x;
+    struct emu m;
+    struct fesla_derr e;
+    int rc;
+    emu_start(&m, "--tcp", "0", "--close-after", "0.6", NULL); /* every connection, 0.6 s */
+    struct fesla_stage *s = device(FESLA_KIND_STAGE, &m, 1, &rc, &e, NULL);
+    assert_int_equal(rc, FESLA_OK);
+    struct fesla_stage_status st;
+    int64_t t0 = now_ns();
+    while ((rc = s->ops->status(s, &st, &e)) == FESLA_OK && now_ns() - t0 < 3000000000LL)
+        sleep_ms(20);
+    assert_int_equal(rc, FESLA_E_LOST);
+    assert_int_equal(s->ops->move(s, (double[3]){90, 90, 90}, &e), FESLA_E_LOST);
+    assert_int_equal(s->ops->clear_fault(s, &e), FESLA_OK); /* connects again */
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+    assert_int_equal(s->ops->move(s, (double[3]){90, 90, 90}, &e), FESLA_OK);
+    s->ops->destroy(s);
+    emu_stop(&m);
+
+    /* gone for good (the pty went with the emulator): clear_fault says so, by name */
+    emu_start(&m, "--pty", "--close-after", "0.3", NULL);
+    s = device(FESLA_KIND_STAGE, &m, 0, &rc, &e, NULL);
+    assert_int_equal(rc, FESLA_OK);
+    waitpid(m.pid, NULL, 0);
+    assert_int_equal(s->ops->status(s, &st, &e), FESLA_E_LOST);
+    assert_int_equal(s->ops->clear_fault(s, &e), FESLA_E_LOST);
+    assert_non_null(strstr(e.message, m.where));
+    s->ops->destroy(s);
+    unlink(m.log);
+}
+
 /* A typed status with a message, never anything else. */
 static void typed(int rc, const struct fesla_derr *e)
 {
@@ -380,6 +415,7 @@ int main(void)
         cmocka_unit_test(test_abort_stops_the_wave),
         cmocka_unit_test(test_silence_fails_fast_until_it_answers_again),
         cmocka_unit_test(test_garbage_and_loss),
+        cmocka_unit_test(test_lost_then_back),
         cmocka_unit_test(test_noisy_link_never_crashes),
     };
     int failed = cmocka_run_group_tests(tests, NULL, NULL);

@@ -342,6 +342,51 @@ static void test_sc10_faults_are_typed(void **x)
     unlink(m.log);
 }
 
+/* An adapter unplugged and plugged in again keeps its udev name (here a symlink, as
+ * /dev/fesla/shutter is): the driver is lost while it is gone and finds it again by itself,
+ * closing the shutter first thing; until then every call says lost. */
+static void test_port_comes_back(void **x)
+{
+    (void)x;
+    static const char *const kinds[][2] = {{"--uniblitz", "uniblitz"}, {"--sc10", "sc10"}};
+    for (int k = 0; k < 2; k++) {
+        struct emu m, m2;
+        char link[128], opt[160];
+        snprintf(link, sizeof link, "/tmp/fesla-shutter-%d", (int)getpid());
+        snprintf(opt, sizeof opt, "device=%s", link);
+        emu_start(&m, kinds[k][0], "--close-after", "0.3", NULL);
+        unlink(link);
+        assert_int_equal(symlink(m.where, link), 0);
+        int rc;
+        struct fesla_derr e;
+        struct fesla_shutter *s = shutter(kinds[k][1], &rc, &e, opt, "lease_ms=0", NULL);
+        assert_int_equal(rc, FESLA_OK);
+        waitpid(m.pid, NULL, 0); /* unplugged */
+        unlink(m.log);
+        struct fesla_shutter_status st;
+        assert_int_equal(s->ops->status(s, &st, &e), FESLA_E_LOST);
+        assert_int_equal(s->ops->open(s, 0, &e), FESLA_E_LOST);
+        emu_start(&m2, kinds[k][0], NULL); /* plugged in again */
+        unlink(link);
+        assert_int_equal(symlink(m2.where, link), 0);
+        int64_t t0 = now_ns();
+        while ((rc = s->ops->status(s, &st, &e)) != FESLA_OK && now_ns() - t0 < 3000000000LL)
+            sleep_ms(50);
+        assert_int_equal(rc, FESLA_OK);
+        sleep_ms(20); /* the close it was sent has had its blade time */
+        assert_int_equal(s->ops->status(s, &st, &e), FESLA_OK);
+        assert_int_equal(st.state, FESLA_SHUTTER_CLOSED);
+        if (k == 1) /* set up again; (a VMM's close to a closed blade leaves no trace to check) */
+            assert_true(count(&m2, "mode 1") == 1 && count(&m2, "enable 1") == 0);
+        assert_int_equal(s->ops->open(s, 0, &e), FESLA_OK);
+        sleep_ms(30);
+        assert_int_equal(count(&m2, "open 1"), 1);
+        s->ops->destroy(s);
+        emu_stop(&m2);
+        unlink(link);
+    }
+}
+
 /* The blade's last move in the emulator's record was a close (or it never opened). */
 static int blade_closed(struct emu *m)
 {
@@ -411,6 +456,7 @@ int main(void)
         cmocka_unit_test(test_sc10_external_mode_is_armed_per_cut),
         cmocka_unit_test(test_sc10_faults_are_typed),
         cmocka_unit_test(test_sc10_noisy_line_never_lies_about_the_blade),
+        cmocka_unit_test(test_port_comes_back),
     };
     int failed = cmocka_run_group_tests(tests, NULL, NULL);
     fesla_loader_free(loader);

@@ -249,6 +249,27 @@ def test_shutter_port_gone_while_idle_is_a_fault():
                 assert d.stop() == 0, d.text()
 
 
+def test_controller_back_after_a_drop():
+    """The E-727's TCP connection drops (a reboot, a cable): a lost-device fault, the beam safe;
+    once it answers again, fault.clear connects again and the next cut runs."""
+    with Emu(GCS_EMU, "--tcp", "0", "--close-after", "2") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+        with Daemon(hw_config(gcs, sh)) as d:
+            t0 = time.time()
+            st = d.ok("status")
+            while st["state"] != "fault" and time.time() - t0 < 5:
+                time.sleep(0.02)
+                st = d.ok("status")
+            assert st["state"] == "fault" and st["fault"]["code"] == "lost", st
+            assert "stage" in st["fault"]["message"], st
+            d.ok("fault.clear")  # the emulator takes the next connection: the controller is back
+            assert d.ok("status")["state"] == "idle"
+            d.ok("arm", seconds=10)
+            r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR, timeout=60)
+            assert r["status"] == "done" and r["pulses"] > 900, r
+            assert "connected again" in d.text()
+            assert d.stop() == 0, d.text()
+
+
 def test_make_safe_after_a_crash():
     """feslad killed mid-cut cannot close anything, and its software lease dies with it: the
     shutter stays open. `feslad --make-safe` (systemd's ExecStopPost) must close it and stop
@@ -304,5 +325,5 @@ if __name__ == "__main__":
                test_gcs_error_is_a_typed_fault, test_timeout_mid_cut_is_a_fault,
                test_garbled_reply_mid_cut_is_a_fault, test_controller_gone_mid_cut_is_a_fault,
                test_cut_while_filming_with_a_genicam_camera, test_shutter_port_gone_while_idle_is_a_fault,
-               test_make_safe_after_a_crash,
+               test_controller_back_after_a_drop, test_make_safe_after_a_crash,
                test_startup_refuses_a_silent_controller])
