@@ -2,6 +2,7 @@
  * libserialport: see there why). */
 #include "link.h"
 
+#include "fesla-driver-util.h"
 #include "serial.h"
 
 #include <stdio.h>
@@ -35,6 +36,8 @@ static const struct gcs_link_ops serial_ops = {serial_write, serial_read, serial
 struct gcs_link *gcs_serial_open(const char *path, int baud, struct fesla_derr *e)
 {
     struct serial_link *s = calloc(1, sizeof *s);
+    if (!s)
+        return fesla_fail(e, FESLA_E_NOMEM, "serial %s: out of memory", path), NULL;
     s->base.ops = &serial_ops;
     snprintf(s->base.desc, sizeof s->base.desc, "serial %s %d", path, baud);
     s->fd = fesla_serial_open(path, baud, s->base.desc, e);

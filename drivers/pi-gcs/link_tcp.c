@@ -71,6 +71,10 @@ struct gcs_link *gcs_tcp_open(const char *host, int port, int timeout_ms, struct
     int one = 1;
     setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
     struct tcp_link *t = calloc(1, sizeof *t);
+    if (!t) {
+        close(fd);
+        return fesla_fail(e, FESLA_E_NOMEM, "tcp %s:%d: out of memory", host, port), NULL;
+    }
     t->base.ops = &tcp_ops;
     t->fd = fd;
     snprintf(t->base.desc, sizeof t->base.desc, "tcp %s:%d", host, port);

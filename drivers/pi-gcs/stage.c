@@ -58,7 +58,8 @@ struct pi_stage {
     double (*pos)[3];
     uint8_t *lines;
     size_t n;
-    int rtr, loaded, started;
+    int rtr, loaded;
+    atomic_int started; /* cleared by safe(), from any thread */
     int64_t started_ns;
     double (*rec)[3];
     size_t nrec;
@@ -109,7 +110,7 @@ static void stage_safe(struct fesla_stage *s)
     struct pi_stage *st = ST(s);
     gcs_stop_now(&st->c->g);
     pi_ctl_gate_off(st->c);
-    st->started = 0;
+    atomic_store(&st->started, 0);
 }
 
 static void stage_destroy(struct fesla_stage *s)
@@ -154,7 +155,7 @@ static int stage_status(struct fesla_stage *s, struct fesla_stage_status *o, str
     }
     o->moving = moving & 7;
     o->wave_running = gens != 0;
-    o->wave_sample = gens && st->started
+    o->wave_sample = gens && atomic_load(&st->started)
                          ? (int64_t)((double)(fesla_now_ns() - st->started_ns) * 1e-9 * st->o.servo_rate_hz)
                          : -1;
     return done_tx(st, FESLA_OK);
@@ -233,7 +234,8 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
     if (w->lines)
         memcpy(st->lines, w->lines, w->n);
     st->n = w->n;
-    st->loaded = st->started = 0;
+    st->loaded = 0;
+    atomic_store(&st->started, 0);
     /* the recorder holds 3 tables in its memory: record every rtr-th cycle if it must */
     st->rtr = (int)((3 * w->n + (size_t)st->o.recorder_points - 1) / (size_t)st->o.recorder_points);
     if (st->rtr < 1)
@@ -289,7 +291,7 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
         rc = gcs_cmd(&st->c->g, e, "WGO 1 1 2 1 3 1");
     if (!rc) {
         st->started_ns = fesla_now_ns();
-        st->started = 1;
+        atomic_store(&st->started, 1);
         st->nrec = 0;
         if (started)
             *started = st->started_ns;
@@ -314,7 +316,7 @@ static int stage_wait(struct fesla_stage *s, int timeout_ms, struct fesla_derr *
             if (!rc && code)
                 rc = fesla_fail(e, code == 10 ? FESLA_E_STATE : FESLA_E_PROTOCOL,
                                 "%s: the wave ended with GCS error %d: %s", st->name, code, gcs_error_text(code));
-            if (!rc && !st->started)
+            if (!rc && !atomic_load(&st->started))
                 rc = fesla_fail(e, FESLA_E_STATE, "%s: the wave was aborted", st->name);
             return done_tx(st, rc);
         }
