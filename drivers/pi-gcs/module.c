@@ -109,15 +109,24 @@ void pi_ctl_pending(struct pi_ctl *c)
 {
     if (!atomic_exchange(&c->clear_lines, 0))
         return;
-    int line = atomic_load(&c->gate_line);
+    int lines[2] = {atomic_load(&c->gate_line), atomic_load(&c->shutter_line)};
+    if (lines[0] <= 0 && lines[1] <= 0)
+        return;
+    /* a silent controller may only be slow: say it anyway, without waiting; the shutter's own
+     * lease is what makes that case safe */
+    int blind = atomic_load(&c->g.silent);
     struct fesla_derr e;
-    if (line > 0 && atomic_load(&c->g.silent)) {
-        /* it may only be slow: say it anyway; the shutter is what makes this safe */
+    if (blind)
         gcs_send_blind(&c->g, "TWC");
-        gcs_send_blind(&c->g, "DIO %d 0", line);
-    } else if (line > 0) {
+    else
         gcs_cmd(&c->g, &e, "TWC");
-        gcs_cmd(&c->g, &e, "DIO %d 0", line);
+    for (int k = 0; k < 2; k++) {
+        if (lines[k] <= 0)
+            continue;
+        if (blind)
+            gcs_send_blind(&c->g, "DIO %d 0", lines[k]);
+        else
+            gcs_cmd(&c->g, &e, "DIO %d 0", lines[k]);
     }
 }
 

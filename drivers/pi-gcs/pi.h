@@ -49,6 +49,7 @@ struct pi_ctl {
     /* the gate's part: whether the picker may follow the wave's trigger points */
     atomic_int gate_enabled;
     atomic_int gate_line;          /* 0: no gate configured */
+    atomic_int shutter_line;       /* the stage's output to a line-driven shutter, 0: none */
     atomic_int clear_lines;        /* safe() asked for the line low while tx was busy */
 };
 

@@ -28,6 +28,7 @@ struct stage_opts {
     int64_t recorder_points;
     int64_t chunk;
     double on_target_um;
+    int64_t shutter_line;
 };
 
 static const struct fesla_option_spec stage_spec[] = {
@@ -42,6 +43,8 @@ static const struct fesla_option_spec stage_spec[] = {
      "wave points per WAV command"},
     {"on_target_um", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, on_target_um), "0.02", 0, 100,
      NULL, "within this of the target counts as on target (for status)"},
+    {"shutter_line", FESLA_OPT_INT, offsetof(struct stage_opts, shutter_line), "0", 0, 3, NULL,
+     "the trigger output wired to a line-driven shutter's gate input (OUT1..3; 0: none)"},
     {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
 };
 
@@ -190,24 +193,33 @@ static int wave_table(struct pi_stage *st, int table, const double (*pos)[3], in
     return FESLA_OK;
 }
 
-static int triggers(struct pi_stage *st, int line, struct fesla_derr *e)
+/* The wave-point triggers: the wave's gate samples on the picker's output (when the picker may
+ * follow this wave), its shutter samples on shutter_line, every other point low. */
+static int triggers(struct pi_stage *st, int gate_on, struct fesla_derr *e)
 {
     int rc = gcs_cmd(&st->c->g, e, "TWC");
-    char buf[8192];
-    int len = 0, k = 0;
-    for (size_t i = 0; i < st->n && !rc; i++) {
-        if (!(st->lines[i] & FESLA_LINE_GATE))
-            continue;
-        if (!len)
-            len = snprintf(buf, sizeof buf, "TWS");
-        len += snprintf(buf + len, sizeof buf - len, " %d %zu 1", line, i + 1);
-        if (++k == 60) {
-            rc = gcs_cmd(&st->c->g, e, "%s", buf);
-            len = k = 0;
+    const struct {
+        int line;
+        uint8_t mask;
+    } outs[2] = {{gate_on ? atomic_load(&st->c->gate_line) : 0, FESLA_LINE_GATE},
+                 {(int)st->o.shutter_line, FESLA_LINE_SHUTTER}};
+    for (int k = 0; k < 2 && !rc; k++) {
+        char buf[8192];
+        int len = 0, points = 0;
+        for (size_t i = 0; outs[k].line > 0 && i < st->n && !rc; i++) {
+            if (!(st->lines[i] & outs[k].mask))
+                continue;
+            if (!len)
+                len = snprintf(buf, sizeof buf, "TWS");
+            len += snprintf(buf + len, sizeof buf - len, " %d %zu 1", outs[k].line, i + 1);
+            if (++points == 60) {
+                rc = gcs_cmd(&st->c->g, e, "%s", buf);
+                len = points = 0;
+            }
         }
+        if (!rc && len)
+            rc = gcs_cmd(&st->c->g, e, "%s", buf);
     }
-    if (!rc && len)
-        rc = gcs_cmd(&st->c->g, e, "%s", buf);
     return rc;
 }
 
@@ -253,8 +265,11 @@ static int stage_load(struct fesla_stage *s, const struct fesla_wave *w, struct 
     if (!rc)
         rc = gcs_cmd(g, e, "WGC 1 1 2 1 3 1");
     int line = atomic_load(&st->c->gate_line);
-    if (!rc && line > 0)
-        rc = triggers(st, line, e);
+    if (!rc && line > 0 && line == st->o.shutter_line)
+        rc = fesla_fail(e, FESLA_E_INVALID, "%s: shutter_line: OUT%d is the picker's gate line already",
+                        st->name, line);
+    if (!rc && (line > 0 || st->o.shutter_line > 0))
+        rc = triggers(st, 1, e);
     if (!rc)
         rc = gcs_cmd(g, e, "RTR %d", st->rtr);
     for (int k = 0; k < 3 && !rc; k++)
@@ -281,7 +296,7 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
         return fesla_fail(e, FESLA_E_STATE, "%s: start: no wave loaded", st->name);
     int line = atomic_load(&st->c->gate_line), rc = FESLA_OK;
     if (line > 0 && !atomic_load(&st->c->gate_enabled))
-        rc = gcs_cmd(&st->c->g, e, "TWC"); /* the picker is not to follow this wave */
+        rc = triggers(st, 0, e); /* the picker is not to follow this wave; the shutter may */
     if (start_ns > 0) {
         struct timespec ts = {start_ns / 1000000000, start_ns % 1000000000};
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL))
@@ -553,6 +568,7 @@ static int stage_create(const struct fesla_host *host, const char *name, const s
         return rc;
     }
     st->base.ops = &stage_ops;
+    atomic_store(&st->c->shutter_line, (int)st->o.shutter_line);
     if (host && host->log) {
         char msg[400];
         snprintf(msg, sizeof msg, "%.*s over %s; axes %s %s %s, %g..%g / %g..%g / %g..%g um, waves up to %zu points",

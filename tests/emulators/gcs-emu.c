@@ -16,9 +16,10 @@
  * the connection closes S seconds after it was made (an unplugged controller). --after CMD
  * counts all of these from the first CMD (e.g. WGO: the controller fails while a wave runs)
  * instead of from the connection. --noise corrupts each reply with probability P (random
- * bytes, cut short, doubled), reproducibly from SEED. --log writes one line per finished wave: samples, gated
- * samples, the pulses the picker on output 1 would have passed (16 kHz from the start, 5 us
- * gate delay), stopped or not.
+ * bytes, cut short, doubled), reproducibly from SEED. --log writes one line per finished wave:
+ * samples, gated samples (output 1, the picker), the pulses the picker would have passed
+ * (16 kHz from the start, 5 us gate delay), stopped or not, and the samples outputs 2 and 3
+ * were high (e.g. a shutter's gate input).
  */
 #include "emu.h"
 #include "fesla-patterns.h"
@@ -53,7 +54,7 @@ static int gen_table[4] = {0, 1, 2, 3};  /* WSL */
 static int running;                      /* wave generators 1..3 running together */
 static int64_t wave_start;               /* tick */
 static size_t wave_len;
-static uint8_t *trig;                    /* TWS points of output 1 */
+static uint8_t *trig;                    /* TWS points: bit k for output k+1 */
 static size_t trig_cap;
 static int dio_level;
 static int rtr = 1;
@@ -82,18 +83,20 @@ static void log_wave(void)
     if (!logf_)
         return;
     size_t n = (size_t)(tick - wave_start) < wave_len ? (size_t)(tick - wave_start) : wave_len;
-    size_t gated = 0, pulses = 0;
-    for (size_t i = 0; i < n; i++)
-        gated += trig && i < trig_cap && trig[i];
+    size_t gated = 0, pulses = 0, high[3] = {0, 0, 0};
+    for (size_t i = 0; i < n && i < trig_cap; i++)
+        for (int k = 0; k < 3; k++)
+            high[k] += (trig[i] >> k) & 1;
+    gated = high[0];
     for (size_t k = 0;; k++) {
         double t = k / 16000.0 - 5e-6;
         if (t * RATE >= (double)n)
             break;
         long i = (long)floor(t * RATE);
-        pulses += i >= 0 && (size_t)i < trig_cap && trig[i];
+        pulses += i >= 0 && (size_t)i < trig_cap && (trig[i] & 1);
     }
-    fprintf(logf_, "wave samples=%zu of=%zu gated=%zu pulses=%zu stopped=%d\n", n, wave_len, gated,
-            pulses, stopped_wave);
+    fprintf(logf_, "wave samples=%zu of=%zu gated=%zu pulses=%zu stopped=%d out2=%zu out3=%zu\n", n,
+            wave_len, gated, pulses, stopped_wave, high[1], high[2]);
     fflush(logf_);
 }
 
@@ -322,8 +325,11 @@ static void command(char *line)
     } else if (!strcmp(c, "TWS")) {
         for (int i = 1; i + 2 < n; i += 3) {
             size_t point = strtoul(tok[i + 1], NULL, 10);
-            if (atoi(tok[i]) == 1 && point >= 1 && point <= trig_cap)
-                trig[point - 1] = atoi(tok[i + 2]) != 0;
+            int line = atoi(tok[i]);
+            if (line >= 1 && line <= 3 && point >= 1 && point <= trig_cap) {
+                uint8_t bit = (uint8_t)(1u << (line - 1));
+                trig[point - 1] = (uint8_t)(atoi(tok[i + 2]) ? trig[point - 1] | bit : trig[point - 1] & ~bit);
+            }
         }
     } else if (!strcmp(c, "DIO")) {
         if (n > 2 && atoi(tok[1]) == 1)

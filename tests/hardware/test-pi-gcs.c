@@ -60,8 +60,9 @@ static void *device(uint32_t kind, struct emu *m, int tcp, int *rc, struct fesla
     return dev;
 }
 
-/* The emulator's last wave record: samples, of, gated, pulses, stopped; 0 if none. */
-static int last_wave(struct emu *m, long v[5])
+/* The emulator's last wave record: samples, of, gated, pulses, stopped, the samples OUT2 and
+ * OUT3 were high; 0 if none. */
+static int last_wave(struct emu *m, long v[7])
 {
     FILE *f = fopen(m->log, "r");
     if (!f)
@@ -69,8 +70,8 @@ static int last_wave(struct emu *m, long v[5])
     char line[256];
     int found = 0;
     while (fgets(line, sizeof line, f))
-        found |= sscanf(line, "wave samples=%ld of=%ld gated=%ld pulses=%ld stopped=%ld", &v[0], &v[1],
-                        &v[2], &v[3], &v[4]) == 5;
+        found |= sscanf(line, "wave samples=%ld of=%ld gated=%ld pulses=%ld stopped=%ld out2=%ld out3=%ld",
+                        &v[0], &v[1], &v[2], &v[3], &v[4], &v[5], &v[6]) == 7;
     fclose(f);
     return found;
 }
@@ -187,7 +188,7 @@ static void test_wave_on_the_controller_clock(void **x)
         assert_int_equal(s->ops->start(s, 0, &started, &e), FESLA_OK);
         assert_true(started >= t0 && started <= now_ns());
         assert_int_equal(s->ops->wait(s, 5000, &e), FESLA_OK);
-        long rec[5];
+        long rec[7];
         assert_true(last_wave(&m, rec));
         assert_int_equal(rec[0], RAMP);   /* every sample played */
         assert_int_equal(rec[2], 500);    /* the line was high on exactly the gated samples */
@@ -214,6 +215,54 @@ static void test_wave_on_the_controller_clock(void **x)
     }
 }
 
+/* A line-driven shutter's gate input on OUT2: the wave's shutter samples go there, whether or
+ * not the picker follows the wave; OUT2 must differ from the picker's line. */
+static void test_shutter_line(void **x)
+{
+    (void)x;
+    make_ramp();
+    static uint8_t lines[RAMP];
+    size_t shutter = 0;
+    for (int i = 0; i < RAMP; i++) {
+        lines[i] = ramp_lines[i] | (i >= 400 && i < 1100 ? FESLA_LINE_SHUTTER : 0);
+        shutter += i >= 400 && i < 1100;
+    }
+    struct emu m;
+    struct fesla_derr e;
+    int rc;
+    emu_start(&m, "--pty", NULL);
+    struct fesla_stage *s = device(FESLA_KIND_STAGE, &m, 0, &rc, &e, "shutter_line=2", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    struct fesla_gate *g = device(FESLA_KIND_GATE, &m, 0, &rc, &e, NULL);
+    assert_int_equal(rc, FESLA_OK);
+    struct fesla_wave w = {RAMP, (const double(*)[3])ramp, lines};
+    for (int gate_on = 1; gate_on >= 0; gate_on--) {
+        assert_int_equal(g->ops->enable(g, gate_on, &e), FESLA_OK);
+        assert_int_equal(s->ops->load(s, &w, &e), FESLA_OK);
+        assert_int_equal(s->ops->start(s, 0, NULL, &e), FESLA_OK);
+        assert_int_equal(s->ops->wait(s, 5000, &e), FESLA_OK);
+        long rec[7];
+        assert_true(last_wave(&m, rec));
+        assert_int_equal(rec[2], gate_on ? 500 : 0); /* the picker's line */
+        assert_int_equal(rec[5], (long)shutter);     /* the shutter's line */
+        assert_int_equal(rec[6], 0);
+    }
+    g->ops->destroy(g);
+    s->ops->destroy(s);
+    emu_stop(&m);
+    /* the same output for both: refused by name */
+    emu_start(&m, "--pty", NULL);
+    s = device(FESLA_KIND_STAGE, &m, 0, &rc, &e, "shutter_line=1", NULL);
+    assert_int_equal(rc, FESLA_OK);
+    g = device(FESLA_KIND_GATE, &m, 0, &rc, &e, NULL);
+    assert_int_equal(rc, FESLA_OK);
+    assert_int_equal(s->ops->load(s, &w, &e), FESLA_E_INVALID);
+    assert_non_null(strstr(e.message, "shutter_line"));
+    g->ops->destroy(g);
+    s->ops->destroy(s);
+    emu_stop(&m);
+}
+
 static void test_abort_stops_the_wave(void **x)
 {
     (void)x;
@@ -236,7 +285,7 @@ static void test_abort_stops_the_wave(void **x)
     s->ops->safe(s); /* from "another thread": just the #24 byte */
     assert_int_equal(s->ops->wait(s, 2000, &e), FESLA_E_STATE);
     assert_non_null(strstr(e.message, "aborted"));
-    long rec[5];
+    long rec[7];
     assert_true(last_wave(&m, rec));
     assert_int_equal(rec[4], 1);
     assert_true(rec[0] < 20000);
@@ -412,6 +461,7 @@ int main(void)
         cmocka_unit_test(test_startup_refusals),
         cmocka_unit_test(test_gcs_errors_are_typed),
         cmocka_unit_test(test_wave_on_the_controller_clock),
+        cmocka_unit_test(test_shutter_line),
         cmocka_unit_test(test_abort_stops_the_wave),
         cmocka_unit_test(test_silence_fails_fast_until_it_answers_again),
         cmocka_unit_test(test_garbage_and_loss),

@@ -130,6 +130,26 @@ def test_cut_over_tcp_with_uniblitz():
         check_cut_matches(gcs, sh, "uniblitz", "open 1", "close 1")
 
 
+def test_sc10_in_gate_mode_on_a_pi_output():
+    """The SC10 in external gate mode, its trigger input on the E-727's OUT2: the wave's shutter
+    samples go out on OUT2, the SC10 is enabled (armed) only for the cut, and the picker's
+    line carries the gate samples as before."""
+    with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+        conf = hw_config(gcs, sh, extra="external = true\n").replace(
+            "[stage]\ndriver = pi-gcs\n", "[stage]\ndriver = pi-gcs\nshutter_line = 2\n")
+        with Daemon(conf) as d:
+            d.ok("arm", seconds=10)
+            r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR, timeout=60)
+            assert r["status"] == "done" and r["pulses"] > 900, r
+            line = [ln for ln in gcs.lines() if ln.startswith("wave ")]
+            w = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", line[-1])}
+            assert w["out2"] > w["gated"] > 0, w  # the blade opens before and closes after
+            assert abs(w["pulses"] - r["pulses"]) <= 1, (w, r)
+            ev = shutter_events(sh)
+            assert "mode 5" in ev and ev.count("enable 1") == 1 and ev[-1] == "enable 0", ev
+            assert d.stop() == 0, d.text()
+
+
 def check_fault_mid_cut(gcs_args, want):
     """A controller failing from the wave's start on: the cut ends in a fault, the beam safe."""
     arc = pattern("cylinder_open_y")
@@ -323,7 +343,7 @@ def test_startup_refuses_a_silent_controller():
 if __name__ == "__main__":
     run_tests([test_cut_over_serial_with_sc10, test_cut_over_tcp_with_uniblitz,
                test_gcs_error_is_a_typed_fault, test_timeout_mid_cut_is_a_fault,
-               test_garbled_reply_mid_cut_is_a_fault, test_controller_gone_mid_cut_is_a_fault,
+               test_garbled_reply_mid_cut_is_a_fault, test_sc10_in_gate_mode_on_a_pi_output, test_controller_gone_mid_cut_is_a_fault,
                test_cut_while_filming_with_a_genicam_camera, test_shutter_port_gone_while_idle_is_a_fault,
                test_controller_back_after_a_drop, test_make_safe_after_a_crash,
                test_startup_refuses_a_silent_controller])
