@@ -105,6 +105,9 @@ static void *camera_main(void *arg)
             break;
         }
         quiet_ms = 0;
+        if (!isfinite(f.stage_um[0]) && /* a camera that does not know: the motion thread's trail */
+            trail_at(&q->in->trail, f.t_start_ns + (int64_t)(f.exposure_s * 0.5e9), 25000000, f.stage_um))
+            f.stage_um[0] = f.stage_um[1] = f.stage_um[2] = NAN;
         if (last >= 0 && (int64_t)f.index > last + 1)
             atomic_fetch_add(&q->drops_device, (int64_t)f.index - last - 1);
         last = (int64_t)f.index;

@@ -11,6 +11,7 @@
 #include "config.h"
 #include "fesla-driver.h"
 #include "loader.h"
+#include "trail.h"
 
 struct instrument {
     struct fesla_loader *loader;
@@ -24,6 +25,7 @@ struct instrument {
     struct fesla_camera_info camera_info;
     struct fesla_gate_status gate_info;    /* at start: rate, delay, line-gated or not */
     struct fesla_shutter_status shutter_info;
+    struct trail trail;                    /* written by the motion thread only */
 };
 
 /* Load modules from plugin_dir and create every configured device; on failure everything

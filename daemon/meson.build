@@ -11,6 +11,7 @@ feslad_src = files(
   'config.c',
   'calibration.c',
   'instrument.c',
+  'trail.c',
   'planner.c',
   'motion.c',
   'delivery.c',

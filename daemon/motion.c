@@ -69,6 +69,9 @@ static int snapshot(struct ctx *c, int force, struct motion_msg *out)
     s->t_ns = now;
     struct fesla_derr e = {0, ""};
     s->stage_ok = in->stage->ops->status(in->stage, &s->stage, &e) == FESLA_OK;
+    /* the trail for cameras that do not know the stage; a cut leaves its trace there instead */
+    if (s->stage_ok && !(c->running && c->running->kind == JOB_CUT))
+        trail_add(&in->trail, now, s->stage.position_um);
     if (!s->stage_ok) {
         msg.code = e.code;
         snprintf(msg.message, sizeof msg.message, "%s", e.message);
@@ -263,6 +266,10 @@ static int monitor(struct run *r, int check)
         return 0;
     size_t first = r->ntr;
     r->ntr += got;
+    for (size_t i = first; i < r->ntr; i++) /* 1 kHz is plenty for a frame's mid-exposure */
+        if (r->tr[i].n % (int64_t)(r->P->opt.rate_hz / 1000 > 1 ? r->P->opt.rate_hz / 1000 : 1) == 0)
+            trail_add(&r->c->m->in->trail, r->t_start + (int64_t)((double)r->tr[i].n * 1e9 / r->P->opt.rate_hz),
+                      r->tr[i].act_um);
     if (delivery_feed(&r->dl, r->tr + first, got)) {
         stop_beam(r, CUT_FAILED, "out of memory while judging pulses");
         return 1;

@@ -8,3 +8,6 @@ test('delivery', executable('test-delivery', 'test-delivery.c',
   suite: 'daemon', env: test_env)
 test('feslad-cli', python, args: files('test_cli.py'), suite: 'daemon', env: test_env,
   depends: [feslad, sim_module], timeout: 120)
+test('trail', executable('test-trail', 'test-trail.c', '../../daemon/trail.c',
+    include_directories: daemon_inc, dependencies: [cmocka, libm, dependency('threads')]),
+  suite: 'daemon', env: test_env)

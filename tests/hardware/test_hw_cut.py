@@ -214,6 +214,7 @@ def test_cut_while_filming_with_a_genicam_camera():
         print("skip test_cut_while_filming_with_a_genicam_camera: aravis is not built")
         return
     import h5py
+    import numpy as np
     fake = subprocess.Popen([ARV_FAKE, "-i", "127.0.0.1"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:
@@ -243,6 +244,13 @@ def test_cut_while_filming_with_a_genicam_camera():
             assert 0 <= first <= last < 40, (first, last)
             t = f["frames"]["t_camera_s"][:]
             assert (t[1:] > t[:-1]).all()
+            # the camera cannot know the stage: the daemon's trail of measured positions fills in
+            for axis in ("stage_x_um", "stage_y_um", "stage_z_um"):
+                p = f["frames"][axis][:]
+                assert np.isfinite(p).all() and (abs(p - 100) < 10).all(), (axis, p)
+            moved = f["frames"]["stage_x_um"][first:last + 1]
+            print("# frames %d-%d saw the cut; stage x there: %s" % (first, last, moved))
+            assert (abs(moved - 100) > 0.01).any() or first == last, moved  # the cut shows
     finally:
         fake.kill()
         fake.wait()
