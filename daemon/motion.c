@@ -146,7 +146,9 @@ static int settle(struct ctx *c, const double target[3], double tol, double time
         *off = 0;
         for (int k = 0; k < 3; k++)
             *off = fmax(*off, fabs(s.position_um[k] - target[k]));
-        if (*off <= tol)
+        /* near the target and no longer moving: a ringing stage passes through the target on
+         * its way to an overshoot, and position alone would call that settled */
+        if (*off <= tol && !(s.moving & 7))
             return FESLA_OK;
         if (mono_ns() >= until)
             return -1;
@@ -632,9 +634,10 @@ static void *motion_main(void *arg)
             else if (j->kind == JOB_CLEAR_FAULT)
                 run_clear(&c, j);
             c.running = NULL;
+            /* the state after the job first, so that a status asked for on its reply is fresh */
+            snapshot(&c, 1, NULL);
             struct motion_msg done = {.type = MSG_JOB_DONE, .job = j};
             send_msg(&c, &done, 1);
-            snapshot(&c, 1, NULL);
             continue;
         }
         /* idle: watch the devices; one that stops answering is a fault with the beam off */

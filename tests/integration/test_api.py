@@ -207,8 +207,10 @@ def test_stage_move():
     with Daemon() as d:
         r = d.ok("stage.move", x=103.5, z=98)
         assert r["settled"] is True and r["target"] == [103.5, 100.0, 98.0], r
-        s = d.ok("status")
-        assert abs(s["stage"]["x"] - 103.5) < 0.05 and abs(s["stage"]["z"] - 98) < 0.05, s
+        for _ in range(4):  # settled means it stays there, not that it passed through
+            s = d.ok("status")
+            assert abs(s["stage"]["x"] - 103.5) < 0.05 and abs(s["stage"]["z"] - 98) < 0.05, s
+            time.sleep(0.025)
         e = d.error("stage.move", "invalid_argument")
         assert "at least one" in e["message"], e
 
