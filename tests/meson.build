@@ -8,6 +8,7 @@ test_env.set('FESLA_SHARED_PATTERNS', shared_dir / 'patterns')
 test_env.set('FESLA_PLAN', fesla_plan.full_path())
 test_env.set('FESLAD', feslad.full_path())
 test_env.set('PYTHONDONTWRITEBYTECODE', '1')
+devtest_inc = include_directories('.') # devtest.h: devices through the loader, for C tests
 
 subdir('emulators')
 subdir('patterns')

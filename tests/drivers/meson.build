@@ -13,8 +13,8 @@ test('abi', executable('test-abi', 'test-abi.c', dependencies: [driver_util_dep,
 test('loader', executable('test-loader', 'test-loader.c', dependencies: [loader_dep, cmocka]),
   suite: 'drivers', env: drivers_env, depends: [sim_module, bad_abi, no_entry])
 foreach t : ['sim-stage', 'sim-shutter', 'sim-gate', 'sim-camera', 'sim-plan']
-  test(t, executable('test-' + t, 'test-' + t + '.c',
-      dependencies: [loader_dep, patterns_dep, cmocka, dependency('threads')]),
+  test(t, executable('test-' + t, 'test-' + t + '.c', include_directories: devtest_inc,
+      dependencies: [loader_dep, patterns_dep, cmocka, libm, dependency('threads')]),
     suite: 'drivers', env: drivers_env, depends: sim_module, timeout: 120)
 endforeach
 test('feslad-drivers', python, args: files('test_feslad_drivers.py'), suite: 'drivers',

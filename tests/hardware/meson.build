@@ -13,12 +13,13 @@ if aravis_dep.found() and arv_fake.found()
   hardware_deps += aravis_module
 endif
 
-test('shutters', executable('test-shutters', 'test-shutters.c',
-    dependencies: [loader_dep, cmocka]),
+test('shutters', executable('test-shutters', 'test-shutters.c', include_directories: devtest_inc,
+    dependencies: [loader_dep, cmocka, libm]),
   suite: 'hardware', env: hardware_env, depends: [uniblitz_module, sc10_module, shutter_emu],
   timeout: 120)
 
-test('pi-gcs', executable('test-pi-gcs', 'test-pi-gcs.c', dependencies: [loader_dep, cmocka, libm]),
+test('pi-gcs', executable('test-pi-gcs', 'test-pi-gcs.c', include_directories: devtest_inc,
+    dependencies: [loader_dep, cmocka, libm]),
   suite: 'hardware', env: hardware_env, depends: [pi_gcs_module, gcs_emu], timeout: 120)
 
 test('hw-cut', python, args: files('test_hw_cut.py'), suite: 'hardware', env: hardware_env,
@@ -31,7 +32,8 @@ test('install', python, args: files('test_install.py'), suite: 'hardware', env: 
 # aravis against Debian's fake GigE Vision camera; skipped (exit 77) with the reason when the
 # module or the fake camera is not there, never silently passed.
 if aravis_dep.found() and arv_fake.found()
-  test('aravis', executable('test-aravis', 'test-aravis.c', dependencies: [loader_dep, cmocka, libm]),
+  test('aravis', executable('test-aravis', 'test-aravis.c', include_directories: devtest_inc,
+    dependencies: [loader_dep, cmocka, libm]),
     suite: 'hardware', env: hardware_env, depends: [aravis_module], timeout: 180, is_parallel: false)
 else
   test('aravis', python, args: ['-c', 'print("skipped: libaravis-dev or aravis-tools (arv-fake-gv-camera-0.8) is not installed"); raise SystemExit(77)'],

@@ -16,8 +16,7 @@
 
 #include <cmocka.h>
 
-#include "fesla-driver-util.h"
-#include "loader.h"
+#include "devtest.h"
 
 #include <math.h>
 #include <signal.h>
@@ -28,15 +27,7 @@
 #include <time.h>
 #include <unistd.h>
 
-static struct fesla_loader *loader;
 static pid_t fake = -1;
-
-static int64_t now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
 
 static void start_fake(void)
 {
@@ -47,8 +38,7 @@ static void start_fake(void)
         execl(getenv("ARV_FAKE"), getenv("ARV_FAKE"), "-i", "127.0.0.1", (char *)NULL);
         _exit(127);
     }
-    struct timespec t = {0, 500000000};
-    nanosleep(&t, NULL);
+    sleep_ms(500);
 }
 
 static void stop_fake(void)
@@ -62,17 +52,13 @@ static void stop_fake(void)
 
 static struct fesla_camera *camera(int *rc, struct fesla_derr *e)
 {
-    static struct fesla_option items[] = {{"device", "127.0.0.1"}, {"pixel_um", "0.2"}};
-    struct fesla_options opts = {2, items};
-    static const struct fesla_host host = {FESLA_HOST_VERSION, NULL, NULL};
     void *dev = NULL;
     /* the fake camera may take a moment to answer discovery */
     for (int i = 0; i < 20; i++) {
-        *rc = fesla_loader_create(loader, "aravis", FESLA_KIND_CAMERA, &host, "camera", &opts, &dev, e);
+        dev = devtest_create("aravis", FESLA_KIND_CAMERA, rc, e, "device=127.0.0.1", "pixel_um=0.2", NULL);
         if (*rc != FESLA_E_LOST)
             break;
-        struct timespec t = {0, 250000000};
-        nanosleep(&t, NULL);
+        sleep_ms(250);
     }
     return dev;
 }
@@ -259,10 +245,8 @@ static void test_vanished_camera_is_lost(void **x)
 int main(void)
 {
     signal(SIGPIPE, SIG_IGN);
-    loader = fesla_loader_new();
-    struct fesla_derr e = {0, ""};
-    if (fesla_loader_scan(loader, getenv("FESLA_PLUGIN_DIR"), &e) < 1 || !fesla_loader_find(loader, "aravis")) {
-        fprintf(stderr, "no aravis module: %s\n", e.message);
+    if (!fesla_loader_find(devtest_loader(), "aravis")) {
+        fprintf(stderr, "no aravis module in FESLA_PLUGIN_DIR\n");
         return 1;
     }
     const struct CMUnitTest tests[] = {
@@ -272,7 +256,5 @@ int main(void)
         cmocka_unit_test(test_bad_settings_are_named),
         cmocka_unit_test(test_vanished_camera_is_lost),
     };
-    int failed = cmocka_run_group_tests(tests, setup, teardown);
-    fesla_loader_free(loader);
-    return failed;
+    return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -10,12 +10,8 @@
  * link is FESLA_E_LOST; a start refused at startup names the command that went unanswered.
  */
 #include "emu-proc.h"
-#include "fesla-driver-util.h"
-#include "loader.h"
 
 #include <math.h>
-
-static struct fesla_loader *loader;
 
 static void emu_start(struct emu *m, ...)
 {
@@ -25,38 +21,18 @@ static void emu_start(struct emu *m, ...)
     va_end(ap);
 }
 
-/* Create a pi-gcs device of `kind` on emulator m with extra "key=value" options. */
+/* A pi-gcs device of `kind` on emulator m (its pty, or its TCP port), timeout 200 ms, with
+ * more "key=value" options (NULL-terminated). */
 static void *device(uint32_t kind, struct emu *m, int tcp, int *rc, struct fesla_derr *e, ...)
 {
-    static char buf[16][200];
-    struct fesla_option items[16];
-    size_t n = 0;
-    snprintf(buf[n], sizeof buf[n], "transport=%s", tcp ? "tcp" : "serial");
-    n++;
-    if (tcp) {
-        snprintf(buf[n++], sizeof buf[0], "host=127.0.0.1");
-        snprintf(buf[n++], sizeof buf[0], "port=%s", m->where);
-    } else {
-        snprintf(buf[n++], sizeof buf[0], "device=%s", m->where);
-    }
-    snprintf(buf[n++], sizeof buf[0], "timeout_ms=200");
+    char link[2][160];
+    snprintf(link[0], sizeof link[0], tcp ? "transport=tcp" : "transport=serial");
+    snprintf(link[1], sizeof link[1], tcp ? "port=%s" : "device=%s", m->where);
+    const char *first[] = {link[0], link[1], "host=127.0.0.1", "timeout_ms=200"};
     va_list ap;
     va_start(ap, e);
-    const char *kv;
-    while ((kv = va_arg(ap, const char *)) && n < 16)
-        snprintf(buf[n++], sizeof buf[0], "%s", kv);
+    void *dev = devtest_vcreate("pi-gcs", kind, rc, e, first, 4, ap);
     va_end(ap);
-    for (size_t i = 0; i < n; i++) {
-        char *eq = strchr(buf[i], '=');
-        *eq = 0;
-        items[i].key = buf[i];
-        items[i].value = eq + 1;
-    }
-    struct fesla_options opts = {n, items};
-    static const struct fesla_host host = {FESLA_HOST_VERSION, NULL, NULL};
-    void *dev = NULL;
-    *rc = fesla_loader_create(loader, "pi-gcs", kind, &host, kind == FESLA_KIND_STAGE ? "stage" : "gate",
-                              &opts, &dev, e);
     return dev;
 }
 
@@ -450,12 +426,6 @@ static void test_noisy_link_never_crashes(void **x)
 int main(void)
 {
     signal(SIGPIPE, SIG_IGN);
-    loader = fesla_loader_new();
-    struct fesla_derr e = {0, ""};
-    if (fesla_loader_scan(loader, getenv("FESLA_PLUGIN_DIR"), &e) < 1) {
-        fprintf(stderr, "no modules: %s\n", e.message);
-        return 1;
-    }
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_startup_status_and_move),
         cmocka_unit_test(test_startup_refusals),
@@ -468,7 +438,5 @@ int main(void)
         cmocka_unit_test(test_lost_then_back),
         cmocka_unit_test(test_noisy_link_never_crashes),
     };
-    int failed = cmocka_run_group_tests(tests, NULL, NULL);
-    fesla_loader_free(loader);
-    return failed;
+    return cmocka_run_group_tests(tests, NULL, NULL);
 }

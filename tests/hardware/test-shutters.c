@@ -5,10 +5,6 @@
  * Blade times are 20 ms so that a descheduled test thread still sees each transition.
  */
 #include "emu-proc.h"
-#include "fesla-driver-util.h"
-#include "loader.h"
-
-static struct fesla_loader *loader;
 
 /* shutter-emu with args (NULL-terminated) */
 static void emu_start(struct emu *m, ...)
@@ -19,30 +15,9 @@ static void emu_start(struct emu *m, ...)
     va_end(ap);
 }
 
-/* Create module's shutter with "key=value" options (NULL-terminated); rc and e filled. */
-static struct fesla_shutter *shutter(const char *module, int *rc, struct fesla_derr *e, ...)
-{
-    struct fesla_option items[16];
-    static char buf[16][200];
-    size_t n = 0;
-    va_list ap;
-    va_start(ap, e);
-    const char *kv;
-    while ((kv = va_arg(ap, const char *)) && n < 16) {
-        snprintf(buf[n], sizeof buf[n], "%s", kv);
-        char *eq = strchr(buf[n], '=');
-        *eq = 0;
-        items[n].key = buf[n];
-        items[n].value = eq + 1;
-        n++;
-    }
-    va_end(ap);
-    struct fesla_options opts = {n, items};
-    static const struct fesla_host host = {FESLA_HOST_VERSION, NULL, NULL};
-    void *dev = NULL;
-    *rc = fesla_loader_create(loader, module, FESLA_KIND_SHUTTER, &host, "shutter", &opts, &dev, e);
-    return dev;
-}
+/* module's shutter from "key=value" options (NULL-terminated); rc and e filled */
+#define shutter(module, rc, e, ...) \
+    ((struct fesla_shutter *)devtest_create(module, FESLA_KIND_SHUTTER, rc, e, __VA_ARGS__))
 
 static int state(struct fesla_shutter *s)
 {
@@ -439,12 +414,6 @@ static void test_sc10_noisy_line_never_lies_about_the_blade(void **x)
 int main(void)
 {
     signal(SIGPIPE, SIG_IGN);
-    loader = fesla_loader_new();
-    struct fesla_derr e = {0, ""};
-    if (fesla_loader_scan(loader, getenv("FESLA_PLUGIN_DIR"), &e) < 1) {
-        fprintf(stderr, "no modules: %s\n", e.message);
-        return 1;
-    }
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_uniblitz_bytes_reach_the_right_channel),
         cmocka_unit_test(test_uniblitz_d1_channels),
@@ -458,7 +427,5 @@ int main(void)
         cmocka_unit_test(test_sc10_noisy_line_never_lies_about_the_blade),
         cmocka_unit_test(test_port_comes_back),
     };
-    int failed = cmocka_run_group_tests(tests, NULL, NULL);
-    fesla_loader_free(loader);
-    return failed;
+    return cmocka_run_group_tests(tests, NULL, NULL);
 }
