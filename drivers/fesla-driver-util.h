@@ -16,6 +16,17 @@ extern "C" {
 int fesla_options_parse(const struct fesla_option_spec *spec, const struct fesla_options *opts,
                         void *out, const char *device, struct fesla_derr *err);
 
+/* The pulse picker as every gate driver describes it to the planner: a divider on the seed
+ * laser, and the delay from its gate input to the first pulse that follows it. `type` has
+ * double seed_hz, int64_t division, double delay_s. */
+#define FESLA_PICKER_OPTIONS(type)                                                                 \
+    {"seed_hz", FESLA_OPT_DOUBLE, offsetof(type, seed_hz), "80e6", 1, 1e10, NULL,                \
+     "the seed oscillator's repetition rate"},                                                     \
+    {"division", FESLA_OPT_INT, offsetof(type, division), "5000", 1, 1e9, NULL,                  \
+     "the picker passes every division-th seed pulse"},                                            \
+    {"delay_s", FESLA_OPT_DOUBLE, offsetof(type, delay_s), "5e-6", 0, 0.1, NULL,                 \
+     "from the gate (or enable) to the first pulse it affects"}
+
 /* Set err (if not NULL) and return code. */
 int fesla_fail(struct fesla_derr *err, int code, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));

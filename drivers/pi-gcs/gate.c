@@ -24,12 +24,7 @@ static const struct fesla_option_spec gate_spec[] = {
     PI_LINK_OPTIONS(struct gate_opts),
     {"line", FESLA_OPT_INT, offsetof(struct gate_opts, line), "1", 1, 3, NULL,
      "the controller's trigger output wired to the picker's gate (OUT1..3)"},
-    {"seed_hz", FESLA_OPT_DOUBLE, offsetof(struct gate_opts, seed_hz), "80e6", 1, 1e10, NULL,
-     "the seed oscillator's rate"},
-    {"division", FESLA_OPT_INT, offsetof(struct gate_opts, division), "5000", 1, 1e9, NULL,
-     "the picker passes every division-th pulse"},
-    {"delay_s", FESLA_OPT_DOUBLE, offsetof(struct gate_opts, delay_s), "5e-6", 0, 0.1, NULL,
-     "from the gate input to the first pulse it affects"},
+    FESLA_PICKER_OPTIONS(struct gate_opts),
     {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
 };
 

@@ -24,12 +24,7 @@ struct gate_opts {
 
 static const struct fesla_option_spec gate_spec[] = {
     SIM_COMMON_OPTIONS(struct gate_opts),
-    {"seed_hz", FESLA_OPT_DOUBLE, offsetof(struct gate_opts, seed_hz), "80e6", 1, 1e10, NULL,
-     "repetition rate of the seed oscillator"},
-    {"division", FESLA_OPT_INT, offsetof(struct gate_opts, division), "5000", 1, 1e9, NULL,
-     "the picker passes every division-th seed pulse"},
-    {"delay_s", FESLA_OPT_DOUBLE, offsetof(struct gate_opts, delay_s), "5e-6", 0, 0.1, NULL,
-     "from enable (or disable) to the first pulse it affects"},
+    FESLA_PICKER_OPTIONS(struct gate_opts),
     {"external", FESLA_OPT_BOOL, offsetof(struct gate_opts, external), "true", 0, 0, NULL,
      "enable from the stage's gate trigger line (and not only by calls)"},
     {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
