@@ -2,9 +2,9 @@
 # `meson test --suite patterns` runs exactly the planner's tests.
 cmocka = dependency('cmocka')
 python = find_program('/usr/bin/python3', 'python3')
-shared_dir = meson.project_source_root() / '..' / 'shared'
+examples_dir = meson.project_source_root() / 'patterns' / 'examples'
 test_env = environment()
-test_env.set('FESLA_SHARED_PATTERNS', shared_dir / 'patterns')
+test_env.set('FESLA_EXAMPLES', examples_dir)
 test_env.set('FESLA_PLAN', fesla_plan.full_path())
 test_env.set('FESLAD', feslad.full_path())
 test_env.set('PYTHONDONTWRITEBYTECODE', '1')

@@ -35,7 +35,7 @@ def main():
         "GCS_EMU": os.path.join(build, "tests", "emulators", "gcs-emu"),
         "SHUTTER_EMU": os.path.join(build, "tests", "emulators", "shutter-emu"),
     })
-    os.environ.setdefault("FESLA_SHARED_PATTERNS", os.path.join(ROOT, "..", "shared", "patterns"))
+    os.environ.setdefault("FESLA_EXAMPLES", os.path.join(ROOT, "patterns", "examples"))
     sys.path[:0] = [os.path.join(ROOT, "tests", "hardware"), os.path.join(ROOT, "tests", "integration")]
     import test_hw_cut as hw
     from harness import Daemon, pattern

@@ -17,7 +17,7 @@ from harness import Daemon, pattern, run_tests  # noqa: E402
 
 FESLACTL = os.path.abspath(os.environ.get("FESLACTL", "feslactl"))
 PROTOCOLS = os.path.join(os.path.dirname(__file__), "..", "..", "client", "protocols")
-ARC = os.path.join(os.environ.get("FESLA_SHARED_PATTERNS", ""), "arc_front_Tm.json")
+ARC = os.path.join(os.environ.get("FESLA_EXAMPLES", ""), "arc_front_Tm.json")
 
 
 def ctl(d, *args, timeout=60):

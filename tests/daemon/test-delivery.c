@@ -110,7 +110,7 @@ static void test_prediction_matches_planner(void **st)
     const char *files[] = {"arc_front_Tm.json", "plane_keep_out.json", "cup_open_transverse.json"};
     for (int f = 0; f < 3; f++) {
         char path[512];
-        snprintf(path, sizeof path, "%s/%s", getenv("FESLA_SHARED_PATTERNS"), files[f]);
+        snprintf(path, sizeof path, "%s/%s", getenv("FESLA_EXAMPLES"), files[f]);
         FILE *fp = fopen(path, "rb");
         assert_non_null(fp);
         char text[4096];

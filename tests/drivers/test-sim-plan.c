@@ -23,7 +23,7 @@
 static void run_pattern(const char *file)
 {
     char path[512];
-    snprintf(path, sizeof path, "%s/%s", getenv("FESLA_SHARED_PATTERNS"), file);
+    snprintf(path, sizeof path, "%s/%s", getenv("FESLA_EXAMPLES"), file);
     FILE *fp = fopen(path, "rb");
     assert_non_null(fp);
     char text[4096];

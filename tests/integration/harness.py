@@ -14,7 +14,7 @@ import time
 import zmq
 
 FESLAD = os.path.abspath(os.environ.get("FESLAD", "feslad"))
-PATTERNS = os.environ.get("FESLA_SHARED_PATTERNS", "../shared/patterns")
+PATTERNS = os.environ.get("FESLA_EXAMPLES", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "patterns", "examples"))
 
 
 def pattern(name):

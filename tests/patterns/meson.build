@@ -1,5 +1,5 @@
 # The planner: pattern parsing, geometry, kinematics, whole plans, the fesla-plan CLI, and every
-# shared pattern judged by an independent implementation on nominal and off-model stages.
+# example pattern judged by an independent implementation on nominal and off-model stages.
 foreach t : ['pattern', 'geometry', 'kinematics', 'plan']
   exe = executable('test-' + t, 'test-' + t + '.c',
     dependencies: [patterns_dep, cmocka])
@@ -10,12 +10,12 @@ test('cli', python, args: files('test_cli.py'), suite: 'patterns', env: test_env
   depends: fesla_plan, timeout: 300)
 judge_test = files('test_judge.py')
 test('judge-self-check', python,
-  args: [judge_test, '--judge-self-check', shared_dir / 'patterns' / 'arc_front_Tm.json'],
+  args: [judge_test, '--judge-self-check', examples_dir / 'arc_front_Tm.json'],
   suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 300)
 foreach p : ['arc_above_Tp', 'arc_front_Tm', 'cup_open_posterior', 'cup_open_transverse',
              'cylinder_open_y', 'double_plane_yz', 'plane_keep_out', 'plane_xz_below',
              'plane_yz_posterior', 'pnc_plane_oblique', 'semicircle_anterior']
-  test('judge-' + p, python, args: [judge_test, shared_dir / 'patterns' / p + '.json'],
+  test('judge-' + p, python, args: [judge_test, examples_dir / p + '.json'],
     suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 600)
 endforeach
 test('judge-orientations', python, args: [judge_test, '--orientations'],

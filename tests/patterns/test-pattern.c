@@ -95,7 +95,7 @@ static void test_shared_patterns_parse(void **st)
                                   "pnc_plane_oblique",  "semicircle_anterior"};
     for (size_t i = 0; i < sizeof names / sizeof *names; i++) {
         char path[512];
-        snprintf(path, sizeof path, "%s/%s.json", getenv("FESLA_SHARED_PATTERNS"), names[i]);
+        snprintf(path, sizeof path, "%s/%s.json", getenv("FESLA_EXAMPLES"), names[i]);
         FILE *f = fopen(path, "rb");
         assert_non_null(f);
         char buf[4096];

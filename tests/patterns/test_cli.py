@@ -12,7 +12,7 @@ import sys
 import tempfile
 
 PLAN = os.environ.get("FESLA_PLAN", "fesla-plan")
-SHARED = os.environ.get("FESLA_SHARED_PATTERNS", "../shared/patterns")
+SHARED = os.environ.get("FESLA_EXAMPLES", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "patterns", "examples"))
 ARC = os.path.join(SHARED, "arc_front_Tm.json")
 ERR = re.compile(r"^fesla-plan: (?P<field>[^:]+): (?P<problem>[^:]+) \(got (?P<value>.*)\)$")
 failures = []
