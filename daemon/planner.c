@@ -93,10 +93,15 @@ char *plan_key(const struct plan_request *r, const char *pattern_json)
     for (int a = 0; a < 3 && k < (int)sizeof opts; a++)
         k += snprintf(opts + k, sizeof opts - k, ",%.9g,%.9g,%.9g,%.9g", m->axis[a].f_hz,
                       m->axis[a].zeta, m->axis[a].min_um, m->axis[a].max_um);
-    size_t len = strlen(pattern_json) + strlen(opts) + 1;
+    /* the whole model (its box, gains and delays included) is part of what a plan depends on */
+    char *mj = fesla_model_to_json(m);
+    if (!mj)
+        return NULL;
+    size_t len = strlen(pattern_json) + strlen(opts) + strlen(mj) + 1;
     char *key = malloc(len);
     if (key)
-        snprintf(key, len, "%s%s", pattern_json, opts);
+        snprintf(key, len, "%s%s%s", pattern_json, opts, mj);
+    free(mj);
     return key;
 }
 

@@ -25,15 +25,15 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
     memset(out, 0, sizeof *out);
     out->coverage = -1;
     double dt = 1 / o->rate_hz;
-    int d = truth->delay_samples;
-    int hist_n = (int)ceil(fmax(o->gate_delay_s, o->shutter_open_delay_s) * o->rate_hz) + d + 8;
+    int hist_n = (int)ceil(fmax(o->gate_delay_s, o->shutter_open_delay_s) * o->rate_hz) + 8;
 
-    struct axis_dt ad[3];
-    for (int a = 0; a < 3; a++)
-        axis_discretise(&ad[a], truth->axis[a].f_hz, truth->axis[a].zeta, dt);
-    double x[3][2];
-    for (int a = 0; a < 3; a++)
-        x[a][0] = o->from_um[a], x[a][1] = 0;
+    fesla_stagesim *sim = malloc(sizeof *sim);
+    if (!sim || fesla_model_check(truth, err) || fesla_stagesim_init(sim, truth, dt, o->from_um)) {
+        if (sim && err && !err->field[0])
+            fesla__error(err, "model.delay_us", "", "is too long for the plan rate");
+        free(sim);
+        return -1;
+    }
 
     fesla_sample *buf = malloc(CHUNK * sizeof *buf);
     double(*uh)[3] = malloc(hist_n * sizeof *uh);
@@ -41,7 +41,7 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
     fesla_placement *judge = fesla_placement_new(pat, want_cov);
     if (!buf || !uh || !gh || !sh || !judge) {
         fesla__error(err, "evaluate", "", "out of memory");
-        free(buf), free(uh), free(gh), free(sh), fesla_placement_free(judge);
+        free(buf), free(uh), free(gh), free(sh), fesla_placement_free(judge), free(sim);
         return -1;
     }
     for (int i = 0; i < hist_n; i++)
@@ -53,12 +53,6 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
     int nprev = 0;
     double lastp[3] = {0};
     int64_t k = 0, last_k = -2;
-    /* propagators for the phases pulses fall on */
-    struct {
-        int64_t key;
-        struct axis_dt s[3];
-    } tc[16];
-    int ntc = 0;
 
     fesla_plan_rewind(plan);
     size_t got;
@@ -75,8 +69,7 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
                 out->min_cmd_um[a] = fmin(out->min_cmd_um[a], st);
                 out->max_cmd_um[a] = fmax(out->max_cmd_um[a], st);
             }
-            const double *uin = n - d >= 0 ? uh[(n - d) % hist_n] : o->from_um;
-            double act[3] = {x[0][0], x[1][0], x[2][0]};
+            double act[3] = {sim->x[0][0], sim->x[1][0], sim->x[2][0]};
             /* limits on the modelled actual motion, by finite differences at the plan rate */
             if (nprev >= 1) {
                 double v[3], acc[3], j[3];
@@ -107,21 +100,7 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
                           gh[gi % hist_n] && sh[si % hist_n];
                 if (on) {
                     double tau = tk - n * dt, p[3];
-                    int64_t key = llround(tau * 1e12);
-                    int c = -1;
-                    for (int q = 0; q < ntc; q++)
-                        if (tc[q].key == key)
-                            c = q;
-                    if (c < 0) {
-                        c = ntc < 16 ? ntc++ : (int)(key % 16);
-                        tc[c].key = key;
-                        for (int a = 0; a < 3; a++)
-                            axis_discretise(&tc[c].s[a], truth->axis[a].f_hz, truth->axis[a].zeta,
-                                            tau);
-                    }
-                    for (int a = 0; a < 3; a++)
-                        p[a] = tc[c].s[a].Ad[0][0] * x[a][0] + tc[c].s[a].Ad[0][1] * x[a][1] +
-                               tc[c].s[a].Bd[0] * uin[a];
+                    fesla_stagesim_peek(sim, s->cmd, tau, p);
                     fesla_placement_add(judge, p);
                     if (last_k == k - 1)
                         out->cut_length_um += v3_dist(p, lastp);
@@ -134,11 +113,7 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
                 }
                 k++;
             }
-            for (int a = 0; a < 3; a++) {
-                double x0 = x[a][0], x1 = x[a][1];
-                x[a][0] = ad[a].Ad[0][0] * x0 + ad[a].Ad[0][1] * x1 + ad[a].Bd[0] * uin[a];
-                x[a][1] = ad[a].Ad[1][0] * x0 + ad[a].Ad[1][1] * x1 + ad[a].Bd[1] * uin[a];
-            }
+            fesla_stagesim_step(sim, s->cmd);
             out->samples = n + 1;
         }
     }
@@ -158,6 +133,6 @@ int fesla_plan_evaluate(fesla_plan *plan, const fesla_model *truth, int want_cov
                  "miss the surface; try another shaper or a lower speed",
                  out->coverage);
     fesla_plan_rewind(plan);
-    free(buf), free(uh), free(gh), free(sh), fesla_placement_free(judge);
+    free(buf), free(uh), free(gh), free(sh), fesla_placement_free(judge), free(sim);
     return 0;
 }

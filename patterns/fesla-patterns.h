@@ -18,7 +18,7 @@
 extern "C" {
 #endif
 
-#define FESLA_PATTERNS_VERSION 1
+#define FESLA_PATTERNS_VERSION 2
 
 /* Every failure names the field, the problem and the value, so that a user can fix the input
  * without reading code: "parts[1].normal: is parallel to up (got [0,0,1])". */
@@ -35,37 +35,105 @@ typedef struct fesla_axis_model {
     double zeta;   /* damping ratio */
     double min_um; /* commanded range of the stage axis */
     double max_um;
+    /* since version 2 */
+    double gain;    /* static gain of motion about where the plan starts (1: exact) */
+    double delay_s; /* pure delay from command to motion, any fraction of a sample */
 } fesla_axis_model;
 
-/* Per-axis closed loop G(s) = w^2/(s^2 + 2 zeta w s + w^2), input held per plan sample plus
- * delay_samples of pure delay. Limits apply to the modelled actual motion. The uncertainty box
- * is what the planner makes its plans robust to: a real stage never matches its model. */
+/* The uncertainty box of one axis: closed ranges [lo, hi] that a real stage of this model
+ * lies in. Plans keep their guarantee for every stage in the box (docs/planner.md). */
+typedef struct fesla_axis_box {
+    double f_hz[2];
+    double zeta[2];
+    double gain[2];
+    double delay_s[2];
+} fesla_axis_box;
+
+/* Where a model came from when it was measured on a stage (stage.identify fills it in). */
+typedef struct fesla_identified {
+    int present;
+    char date[40];              /* ISO 8601, UTC: "2025-05-01T12:00:00Z" */
+    char stage[96];             /* which stage: controller, serial number, mount */
+    char method[64];            /* excitation, e.g. "chirp 5-400 Hz, 2 s" */
+    fesla_axis_box ci[3];       /* the fit's confidence intervals (the box adds a margin) */
+    double validation_rms_um[3]; /* fit error on a separate validation wave, per axis */
+    double duration_s;          /* how long the excitation took */
+    char notes[256];
+} fesla_identified;
+
+/* Per-axis closed loop G(s) = gain w^2/(s^2 + 2 zeta w s + w^2) e^{-s delay}, input held per
+ * plan sample (ZOH). Limits apply to the modelled actual motion. The uncertainty box is what
+ * the planner makes its plans robust to: a real stage never matches its model. */
 typedef struct fesla_model {
     char name[32];
     fesla_axis_model axis[3];
-    int delay_samples;
+    int delay_samples; /* legacy mirror of axis[0].delay_s in 20 kHz samples (rounded) */
     double v_max_um_s, a_max_um_s2, j_max_um_s3;
-    double f_rel_lo, f_rel_hi;       /* e.g. -0.10, +0.10 */
-    double zeta_rel_lo, zeta_rel_hi; /* e.g. -0.30, 0 */
-    double noise_um;                 /* sensor noise (rms), used by simulators only */
+    /* legacy mirror of box[0] relative to axis[0] (read-only: box[] is what plans use) */
+    double f_rel_lo, f_rel_hi;
+    double zeta_rel_lo, zeta_rel_hi;
+    double noise_um; /* sensor noise (rms), used by simulators only */
+    /* since version 2 */
+    fesla_axis_box box[3];
+    fesla_identified identified;
 } fesla_model;
 
 /* The reference model p545 (PI P-545 on an E-727, DESIGN §4). */
 void fesla_model_p545(fesla_model *m);
-/* Parse a model from JSON text (see patterns/models/p545.json); fields not given keep the
- * p545 values. Returns 0, or -1 with err filled in. */
+/* Parse a model from JSON text (see docs/planner.md "Model files" and
+ * patterns/models/p545.json); fields not given keep the p545 values. Returns 0, or -1 with
+ * err filled in. */
 int fesla_model_parse(fesla_model *m, const char *json, size_t len, fesla_error *err);
-/* Copy of m with every axis' frequency and damping scaled: the "stage that is off". */
+/* The model as JSON text that fesla_model_parse reads back to the same model (caller frees
+ * with free()); NULL only when out of memory. */
+char *fesla_model_to_json(const fesla_model *m);
+/* 0 if m can be planned for, or -1 naming the first bad field ("box.x.f_hz", ...). */
+int fesla_model_check(const fesla_model *m, fesla_error *err);
+/* Copy of m with every axis' frequency and damping scaled: the "stage that is off". The box
+ * is scaled with them, so the copy is the same model around another centre. */
 fesla_model fesla_model_perturbed(const fesla_model *m, double f_scale, double zeta_scale);
+/* Copy of m whose nominal parameters sit at a point of its box: where[k][p] in [0, 1] for
+ * axis k and parameter p (0 f, 1 zeta, 2 gain, 3 delay), 0 the low end and 1 the high end. */
+fesla_model fesla_model_box_point(const fesla_model *m, const double where[3][4]);
+/* Replace the box of every axis by relative ranges about its nominal values: f and zeta and
+ * gain by factors (1 + lo, 1 + hi), the delay by offsets in seconds. */
+void fesla_model_set_box(fesla_model *m, const double f_rel[2], const double zeta_rel[2],
+                         const double gain_rel[2], const double delay_s[2]);
 
-/* The model's exact discrete-time dynamics, for simulators and test benches: per axis the
- * state (position, velocity) advanced by dt with the input held (the delay is the caller's). */
+/* The model's exact discrete-time dynamics without delay or gain (those are the caller's),
+ * kept for older simulators: per axis the state (position, velocity) advanced by dt with the
+ * input held. New code should use fesla_stagesim. */
 typedef struct fesla_dynamics {
     double dt;
     double Ad[3][2][2], Bd[3][2];
 } fesla_dynamics;
 void fesla_dynamics_init(fesla_dynamics *d, const fesla_model *m, double dt);
 void fesla_dynamics_step(const fesla_dynamics *d, double x[3][2], const double u[3]);
+
+/* A stage that behaves exactly as a model says, gain and fractional delay included: the
+ * input the axis sees at time t is ref + gain (u(t - delay) - ref), with u held per sample
+ * and ref where the axis rested at init. For simulators, test benches and judges. */
+#define FESLA_STAGESIM_HISTORY 256
+typedef struct fesla_stagesim {
+    double dt;
+    int64_t n;      /* samples stepped so far: the state is at t = n dt */
+    double x[3][2]; /* position (um) and velocity (um/s) per axis */
+    double ref[3];
+    double gain[3];
+    double w[3], zeta[3];
+    int whole[3]; /* delay = (whole + frac) dt */
+    double frac[3];
+    /* one sample: x' = Ad x + c_old v(n - whole - 1) + c_new v(n - whole), v the gained input */
+    double Ad[3][2][2], c_old[3][2], c_new[3][2];
+    double u[FESLA_STAGESIM_HISTORY][3]; /* commands, a ring indexed by sample */
+} fesla_stagesim;
+/* Starts at rest at x0 (um) with every past command equal to x0. Returns 0, or -1 if the
+ * model's delay needs more history than FESLA_STAGESIM_HISTORY samples at this dt. */
+int fesla_stagesim_init(fesla_stagesim *s, const fesla_model *m, double dt, const double x0[3]);
+/* The command held over sample n (t in [n dt, (n+1) dt)); advances the state to n + 1. */
+void fesla_stagesim_step(fesla_stagesim *s, const double u[3]);
+/* Position at t = n dt + tau, tau in [0, dt], if u is the command for sample n. */
+void fesla_stagesim_peek(const fesla_stagesim *s, const double u[3], double tau, double pos[3]);
 
 /* ---- patterns --------------------------------------------------------------------------- */
 

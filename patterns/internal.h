@@ -126,31 +126,63 @@ double part_area(const struct part *p);
 
 /* ---- model (model.c) -------------------------------------------------------------------- */
 
-/* One axis discretised at the plan rate: x[n+1] = Ad x[n] + Bd u[n - delay]. Inter-sample
- * values come from the same matrices computed for a fraction of the sample. */
+/* One axis discretised at the plan rate: x[n+1] = Ad x[n] + Bd u[n]. Inter-sample values come
+ * from the same matrices computed for a fraction of the sample. */
 struct axis_dt {
     double w, zeta;
     double Ad[2][2], Bd[2];
 };
 void axis_discretise(struct axis_dt *a, double f_hz, double zeta, double dt);
 
-/* The set of models a plan must work for: the nominal one and each edge of the uncertainty
- * box taken one parameter at a time (DESIGN §4: "a model that is 10 % off"). */
-#define MAX_FAMILY 5
+/* What one axis of one stage is: the model's parameters, or a point of its box. */
+struct axis_params {
+    double f_hz, zeta, gain, delay_s;
+};
+
+/* One axis simulated exactly with its input held per sample, delayed by (whole + frac)
+ * samples and scaled by gain about a reference, in deviation coordinates y = x - ref, so
+ * that the state is zero at rest at the reference:
+ *   y[n+1] = Ad y[n] + c_old v[n - whole - 1] + c_new v[n - whole],  v = gain (u - ref). */
+struct axis_sim {
+    double w, zeta, gain;
+    int whole;
+    double frac;
+    double Ad[2][2], c_old[2], c_new[2];
+};
+void axis_sim_init(struct axis_sim *s, const struct axis_params *p, double dt);
+/* Position row at tau in [0, dt] into a sample: y(tau) = a.y + b_old v_old + b_new v_new. */
+struct axis_phase {
+    double a[2], b_old, b_new;
+};
+void axis_sim_phase(const struct axis_sim *s, double tau, double dt, struct axis_phase *ph);
+
+/* The stages a plan must work for: the nominal one and each edge of the uncertainty box taken
+ * one parameter at a time, on every axis at once. */
+#define MAX_FAMILY 9
+struct member {
+    struct axis_params ax[3];
+    char label[40]; /* "nominal", "f-10%", "delay+10us", ... */
+};
 struct family {
     int n;
-    double f_scale[MAX_FAMILY], zeta_scale[MAX_FAMILY];
+    struct member m[MAX_FAMILY];
 };
 void model_family(const fesla_model *m, struct family *fam);
+/* The axis parameters of a model's nominal stage. */
+void model_nominal(const fesla_model *m, struct member *out);
 
-/* Feed-forward u = x + tau*v + kappa*a per axis, centred on the family so that the worst-case
- * tracking error of the quasi-static terms is halved (docs/planner.md). Also the spreads. */
+/* Feed-forward u = ref + (x + tau*v + kappa*a - ref) / gain per axis, centred on the family so
+ * that the worst-case tracking error of the quasi-static terms is halved (docs/planner.md),
+ * with the command evaluated `advance` seconds ahead (the family's middle delay plus half a
+ * hold); each axis' own delay residual is folded into its tau and kappa. Also the spreads. */
 struct feedforward {
-    double tau[3], kappa[3];
+    double advance;
+    double tau[3], kappa[3], gain[3];
     double tau_spread[3];   /* max - min over the family of the velocity-lag coefficient (s) */
     double kappa_spread[3]; /* max - min of the acceleration coefficient (s^2) */
 };
-void model_feedforward(const fesla_model *m, const struct family *fam, struct feedforward *ff);
+void model_feedforward(const fesla_model *m, const struct family *fam, double dt,
+                       struct feedforward *ff);
 
 /* ---- shapers (shaper.c) ----------------------------------------------------------------- */
 

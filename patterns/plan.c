@@ -20,7 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define MAX_DELAY 64
+#define HIST 256 /* commands remembered: the longest delay, in samples, plus two */
 #define MAX_WINDOWS 1024
 #define TCACHE 32
 
@@ -55,9 +55,9 @@ struct fesla_plan {
     double imp_t[3 * MAX_IMPULSES], imp_w[3 * MAX_IMPULSES][3];
     int cursor[3 * MAX_IMPULSES];
     int ecursor[3 * MAX_IMPULSES];
-    struct axis_dt adt[MAX_FAMILY][3];
-    double x[MAX_FAMILY][3][2];
-    double uhist[MAX_DELAY + 1][3]; /* ring of past commands */
+    struct axis_sim sim[MAX_FAMILY][3];
+    double y[MAX_FAMILY][3][2];     /* each member's state, deviation from `from` */
+    double uhist[HIST][3];          /* ring of past commands */
     struct pending *buf;            /* samples computed but not yet emitted */
     int nbuf, lookahead;
     uint8_t last_gate;
@@ -66,7 +66,7 @@ struct fesla_plan {
     int ntc;
     struct {
         int64_t key;
-        struct axis_dt sub[MAX_FAMILY][3];
+        struct axis_phase sub[MAX_FAMILY][3];
     } tc[TCACHE];
 };
 
@@ -167,7 +167,7 @@ static void design_numbers(fesla_plan *P, fesla_shaper kind)
     }
     double fmin_hz = INFINITY;
     for (int k = 0; k < 3; k++)
-        fmin_hz = fmin(fmin_hz, m->axis[k].f_hz * (1 + m->f_rel_lo));
+        fmin_hz = fmin(fmin_hz, fmin(m->box[k].f_hz[0], m->axis[k].f_hz));
     double period = 1 / fmin_hz;
     /* Settling before an edge: a shaper cancels ringing within its own span, so a shaped
      * profile may reach an edge the moment its reference does; without one the family needs
@@ -269,7 +269,10 @@ static int build(fesla_plan *P, fesla_error *err)
         goto oom;
 
     double total = tr->t + P->D.shape.tmax;
-    P->nsamples = (int64_t)ceil(total / P->dt) + P->model.delay_samples + 4;
+    double dmax = 0;
+    for (int k = 0; k < 3; k++)
+        dmax = fmax(dmax, fmax(P->model.box[k].delay_s[1], P->model.axis[k].delay_s));
+    P->nsamples = (int64_t)ceil((total + dmax) / P->dt) + 4;
     if (total > P->opt.max_duration_s || P->nsamples > P->opt.max_samples) {
         char v[48];
         snprintf(v, sizeof v, "%.6g s (%lld samples)", total, (long long)P->nsamples);
@@ -366,10 +369,11 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
     if (o.tolerance_um > 0)
         pattern_set_tolerance(P->pat, o.tolerance_um);
     P->model = *model;
-    if (P->model.delay_samples > MAX_DELAY) {
-        char v[32];
-        snprintf(v, sizeof v, "%d", P->model.delay_samples);
-        fesla__error(err, "delay_samples", v, "must be at most %d", MAX_DELAY);
+    fesla_error me;
+    if (fesla_model_check(model, &me)) {
+        char field[sizeof me.field];
+        snprintf(field, sizeof field, "model.%.80s", me.field);
+        fesla__error(err, field, me.value, "%s", me.problem);
         fesla_plan_free(P);
         return NULL;
     }
@@ -384,7 +388,19 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
         return NULL;
     }
     model_family(&P->model, &P->fam);
-    model_feedforward(&P->model, &P->fam, &P->ff);
+    model_feedforward(&P->model, &P->fam, 1 / o.rate_hz, &P->ff);
+    for (int m = 0; m < P->fam.n; m++)
+        for (int a = 0; a < 3; a++) {
+            axis_sim_init(&P->sim[m][a], &P->fam.m[m].ax[a], 1 / o.rate_hz);
+            if (P->sim[m][a].whole + 2 >= HIST) {
+                char v[48];
+                snprintf(v, sizeof v, "%.6g us", P->fam.m[m].ax[a].delay_s * 1e6);
+                fesla__error(err, "model.delay_us", v, "must be below %d plan samples (%.6g us)",
+                             HIST - 2, (HIST - 2) * 1e6 / o.rate_hz);
+                fesla_plan_free(P);
+                return NULL;
+            }
+        }
 
     design_numbers(P, o.shaper);
     P->nimp = 0;
@@ -454,21 +470,15 @@ void fesla_plan_rewind(fesla_plan *P)
         P->buf[i].n = -1;
     memset(P->cursor, 0, sizeof P->cursor);
     memset(P->ecursor, 0, sizeof P->ecursor);
-    for (int m = 0; m < P->fam.n; m++)
-        for (int a = 0; a < 3; a++) {
-            axis_discretise(&P->adt[m][a], P->model.axis[a].f_hz * P->fam.f_scale[m],
-                            P->model.axis[a].zeta * P->fam.zeta_scale[m], P->dt);
-            P->x[m][a][0] = P->opt.from_um[a];
-            P->x[m][a][1] = 0;
-        }
-    for (int i = 0; i <= MAX_DELAY; i++)
+    memset(P->y, 0, sizeof P->y);
+    for (int i = 0; i < HIST; i++)
         v3_copy(P->uhist[i], P->opt.from_um);
 }
 
 /* The shaped reference and its command at sample n. */
 static void command(fesla_plan *P, int64_t n, double u[3])
 {
-    double t = ((double)n + P->model.delay_samples + 0.5) * P->dt;
+    double t = (double)n * P->dt + P->ff.advance;
     double x[3] = {0, 0, 0}, v[3] = {0, 0, 0}, acc[3] = {0, 0, 0};
     for (int i = 0; i < P->nimp; i++) {
         struct kstate ks;
@@ -480,8 +490,10 @@ static void command(fesla_plan *P, int64_t n, double u[3])
             acc[a] += w * ks.a[a];
         }
     }
-    for (int a = 0; a < 3; a++)
-        u[a] = x[a] + P->ff.tau[a] * v[a] + P->ff.kappa[a] * acc[a];
+    for (int a = 0; a < 3; a++) {
+        double r = P->opt.from_um[a];
+        u[a] = r + (x[a] + P->ff.tau[a] * v[a] + P->ff.kappa[a] * acc[a] - r) / P->ff.gain[a];
+    }
 }
 
 /* Which cutting piece the shaped reference is entirely inside at time t, or -1. */
@@ -503,7 +515,7 @@ static int eligible(fesla_plan *P, double t)
 }
 
 /* Inter-sample propagators for phase tau, from the cache when the phase repeats. */
-static const struct axis_dt (*propagators(fesla_plan *P, double tau))[3]
+static const struct axis_phase (*propagators(fesla_plan *P, double tau))[3]
 {
     int64_t key = llround(tau * 1e12);
     for (int i = 0; i < P->ntc; i++)
@@ -513,14 +525,24 @@ static const struct axis_dt (*propagators(fesla_plan *P, double tau))[3]
     P->tc[slot].key = key;
     for (int m = 0; m < P->fam.n; m++)
         for (int a = 0; a < 3; a++)
-            axis_discretise(&P->tc[slot].sub[m][a], P->adt[m][a].w / (2 * M_PI),
-                            P->adt[m][a].zeta, tau);
+            axis_sim_phase(&P->sim[m][a], tau, P->dt, &P->tc[slot].sub[m][a]);
     return P->tc[slot].sub;
 }
 
-static double model_at(const struct axis_dt *sub, const double xs[2], double u)
+/* The command of sample i (the start position before the plan). */
+static const double *cmd_at(const fesla_plan *P, int64_t i)
 {
-    return sub->Ad[0][0] * xs[0] + sub->Ad[0][1] * xs[1] + sub->Bd[0] * u;
+    return i < 0 ? P->opt.from_um : P->uhist[i % HIST];
+}
+
+/* The gained inputs member m's axis a sees during sample n: before and after its delay's
+ * fraction of the sample. */
+static void inputs(const fesla_plan *P, int m, int a, int64_t n, double *vo, double *vn)
+{
+    const struct axis_sim *s = &P->sim[m][a];
+    double r = P->opt.from_um[a];
+    *vo = s->gain * (cmd_at(P, n - s->whole - 1)[a] - r);
+    *vn = s->gain * (cmd_at(P, n - s->whole)[a] - r);
 }
 
 static bool in_stage(const fesla_plan *P, const double x[3])
@@ -534,18 +556,23 @@ static bool in_stage(const fesla_plan *P, const double x[3])
 }
 
 /* Decide pulse k: every model on the surface of the piece's part, outside keep-outs. */
-static bool want_pulse(fesla_plan *P, double tk, int64_t n, const double uin[3])
+static bool want_pulse(fesla_plan *P, double tk, int64_t n)
 {
     int pi = eligible(P, tk);
     if (pi < 0)
         return false;
     const struct part *part = &P->pat->parts[P->tr.p[pi].part];
     double tau = tk - n * P->dt;
-    const struct axis_dt(*sub)[3] = propagators(P, tau);
+    const struct axis_phase(*sub)[3] = propagators(P, tau);
     for (int m = 0; m < P->fam.n; m++) {
         double pos[3];
-        for (int a = 0; a < 3; a++)
-            pos[a] = tau > 0 ? model_at(&sub[m][a], P->x[m][a], uin[a]) : P->x[m][a][0];
+        for (int a = 0; a < 3; a++) {
+            double vo, vn;
+            inputs(P, m, a, n, &vo, &vn);
+            const struct axis_phase *ph = &sub[m][a];
+            pos[a] = P->opt.from_um[a] + ph->a[0] * P->y[m][a][0] + ph->a[1] * P->y[m][a][1] +
+                     ph->b_old * vo + ph->b_new * vn;
+        }
         if (surface_distance(part, pos) > P->D.tol_gate)
             return false;
         for (int i = 0; i < P->pat->nparts; i++)
@@ -576,16 +603,8 @@ static void step(fesla_plan *P)
     command(P, n, u);
     v3_copy(pe->cmd, u);
     for (int a = 0; a < 3; a++)
-        pe->act[a] = P->x[0][a][0];
-    /* command history: uhist[n % (MAX_DELAY+1)] = u[n] */
-    v3_copy(P->uhist[n % (MAX_DELAY + 1)], u);
-    int d = P->model.delay_samples;
-    const double *uin = P->uhist[((n - d) % (MAX_DELAY + 1) + (MAX_DELAY + 1)) % (MAX_DELAY + 1)];
-    double uin_[3];
-    if (n - d < 0)
-        v3_copy(uin_, P->opt.from_um);
-    else
-        v3_copy(uin_, uin);
+        pe->act[a] = P->opt.from_um[a] + P->y[0][a][0];
+    v3_copy(P->uhist[n % HIST], u);
 
     /* pulses in this interval */
     double t_end = (n + 1) * P->dt;
@@ -595,7 +614,7 @@ static void step(fesla_plan *P)
             break;
         double g = (tk - P->opt.gate_delay_s) * P->opt.rate_hz;
         int64_t gn = (int64_t)floor(g + 1e-9);
-        bool w = want_pulse(P, tk, n, uin_);
+        bool w = want_pulse(P, tk, n);
         if (gn >= 0 && gn > n - P->nbuf) {
             struct pending *gp = &P->buf[gn % P->nbuf];
             if (gp->n == gn) {
@@ -616,10 +635,13 @@ static void step(fesla_plan *P)
     }
     for (int m = 0; m < P->fam.n; m++)
         for (int a = 0; a < 3; a++) {
-            const struct axis_dt *ad = &P->adt[m][a];
-            double x0 = P->x[m][a][0], x1 = P->x[m][a][1];
-            P->x[m][a][0] = ad->Ad[0][0] * x0 + ad->Ad[0][1] * x1 + ad->Bd[0] * uin_[a];
-            P->x[m][a][1] = ad->Ad[1][0] * x0 + ad->Ad[1][1] * x1 + ad->Bd[1] * uin_[a];
+            const struct axis_sim *sm = &P->sim[m][a];
+            double vo, vn, y0 = P->y[m][a][0], y1 = P->y[m][a][1];
+            inputs(P, m, a, n, &vo, &vn);
+            P->y[m][a][0] = sm->Ad[0][0] * y0 + sm->Ad[0][1] * y1 + sm->c_old[0] * vo +
+                            sm->c_new[0] * vn;
+            P->y[m][a][1] = sm->Ad[1][0] * y0 + sm->Ad[1][1] * y1 + sm->c_old[1] * vo +
+                            sm->c_new[1] * vn;
         }
     P->n++;
 }

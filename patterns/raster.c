@@ -65,11 +65,12 @@ static double rotation_error(const struct design *D, const double e1[3], const d
     for (int k = 0; k < 3; k++) {
         if (fabs(e1[k]) + fabs(e2[k]) < 1e-9)
             continue;
-        double complex C = 1 + I * W * D->ff->tau[k] - W * W * D->ff->kappa[k];
+        double complex C = (1 + I * W * D->ff->tau[k] - W * W * D->ff->kappa[k]) / D->ff->gain[k];
         for (int m = 0; m < D->fam->n; m++) {
-            double w = 2 * M_PI * D->model->axis[k].f_hz * D->fam->f_scale[m];
-            double z = D->model->axis[k].zeta * D->fam->zeta_scale[m];
-            double complex G = w * w / (w * w - W * W + 2 * I * z * w * W);
+            const struct axis_params *ap = &D->fam->m[m].ax[k];
+            double w = 2 * M_PI * ap->f_hz, z = ap->zeta;
+            /* the delay turns the ring, it does not change its radius */
+            double complex G = ap->gain * w * w / (w * w - W * W + 2 * I * z * w * W);
             worst = fmax(worst, fabs(cabs(G * C) - 1));
         }
     }
@@ -84,7 +85,7 @@ static double ring_speed_limit(const struct design *D, const double e1[3], const
     double budget = D->normal_budget_um * D->speed;
     double lo = 0, hi = 2 * M_PI * 1e4;
     for (int k = 0; k < 3; k++)
-        hi = fmin(hi, 2 * M_PI * D->model->axis[k].f_hz * (1 + D->model->f_rel_lo));
+        hi = fmin(hi, 2 * M_PI * fmin(D->model->box[k].f_hz[0], D->model->axis[k].f_hz));
     hi *= 0.9; /* never rotate at the resonance */
     if (normal * rho * rotation_error(D, e1, e2, hi) <= budget)
         lo = hi;

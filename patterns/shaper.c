@@ -47,12 +47,12 @@ void shaping_design(struct shaping *sh, fesla_shaper kind, const fesla_model *m)
 {
     memset(sh, 0, sizeof *sh);
     sh->kind = kind;
-    /* centre of the family: frequencies are symmetric, damping is not */
-    double zs = 1 + (m->zeta_rel_lo + m->zeta_rel_hi) / 2;
-    double fs = 1 + (m->f_rel_lo + m->f_rel_hi) / 2;
+    /* each axis' shaper is designed for the middle of its box */
     double mean[3], D = 0;
     for (int k = 0; k < 3; k++) {
-        design_one(&sh->ax[k], kind, m->axis[k].f_hz * fs, fmin(m->axis[k].zeta * zs, 0.9));
+        const fesla_axis_box *b = &m->box[k];
+        design_one(&sh->ax[k], kind, (b->f_hz[0] + b->f_hz[1]) / 2,
+                   fmin((b->zeta[0] + b->zeta[1]) / 2, 0.9));
         mean[k] = 0;
         for (int i = 0; i < sh->ax[k].n; i++)
             mean[k] += sh->ax[k].A[i] * sh->ax[k].t[i];

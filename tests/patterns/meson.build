@@ -1,6 +1,6 @@
 # The planner: pattern parsing, geometry, kinematics, whole plans, the fesla-plan CLI, and every
 # example pattern judged by an independent implementation on nominal and off-model stages.
-foreach t : ['pattern', 'geometry', 'kinematics', 'plan']
+foreach t : ['pattern', 'geometry', 'kinematics', 'plan', 'model']
   exe = executable('test-' + t, 'test-' + t + '.c',
     dependencies: [patterns_dep, cmocka])
   test(t, exe, suite: 'patterns', env: test_env, timeout: 300)

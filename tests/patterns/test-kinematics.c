@@ -224,16 +224,18 @@ static void test_feedforward_centred(void **st)
     model_family(&m, &fam);
     assert_int_equal(fam.n, 4); /* nominal, f-10 %, f+10 %, zeta-30 % */
     struct feedforward ff;
-    model_feedforward(&m, &fam, &ff);
+    model_feedforward(&m, &fam, 5e-5, &ff);
     double w = 2 * M_PI * 100;
     /* lag coefficients 2 zeta / w over the family: 1.061, 0.955, 0.868, 0.668 ms */
     assert_float_equal(ff.tau_spread[0], 2 * 0.3 / (0.9 * w) - 2 * 0.21 / w, 1e-9);
     assert_float_equal(ff.tau[0], (2 * 0.3 / (0.9 * w) + 2 * 0.21 / w) / 2, 1e-9);
     /* with no uncertainty the feed-forward is the exact model inverse */
-    m.f_rel_lo = m.f_rel_hi = m.zeta_rel_lo = m.zeta_rel_hi = 0;
+    double z[2] = {0, 0};
+    fesla_model_set_box(&m, z, z, z, z);
     model_family(&m, &fam);
     assert_int_equal(fam.n, 1);
-    model_feedforward(&m, &fam, &ff);
+    model_feedforward(&m, &fam, 5e-5, &ff);
+    assert_float_equal(ff.advance, 50e-6 + 25e-6, 1e-15); /* the delay and half a hold */
     assert_float_equal(ff.tau[0], 2 * 0.3 / w, 1e-12);
     assert_float_equal(ff.kappa[0], 1 / (w * w), 1e-15);
     assert_float_equal(ff.tau_spread[0], 0, 1e-15);

@@ -349,29 +349,36 @@ static void test_low_coverage_is_warned(void **st)
     fesla_pattern_free(p);
 }
 
-static void test_model_files(void **st)
+/* A stage with a gain and a delay that is no whole sample: plans for its box hold at the box's
+ * ends, and a stage off in gain or delay beyond what the plan was made for shows it. */
+static void test_gain_and_fractional_delay(void **st)
 {
     (void)st;
     fesla_model m;
     fesla_error e;
-    const char *ok = "{\"name\":\"slow\",\"axes\":{\"z\":{\"f_hz\":80,\"zeta\":0.5}},"
-                     "\"uncertainty\":{\"f_rel\":[-0.05,0.05],\"zeta_rel\":[0,0]}}";
-    assert_int_equal(fesla_model_parse(&m, ok, strlen(ok), &e), 0);
-    assert_string_equal(m.name, "slow");
-    assert_float_equal(m.axis[2].f_hz, 80, 0);
-    assert_float_equal(m.axis[0].f_hz, 100, 0); /* unspecified: p545 */
-    const char *bad[][2] = {
-        {"{\"axes\":{\"x\":{\"f_hz\":-1}}}", "axes.x.f_hz"},
-        {"{\"limits\":{\"v_um_s\":\"fast\"}}", "limits.v_um_s"},
-        {"{\"uncertainty\":{\"f_rel\":[0.1,-0.1]}}", "uncertainty.f_rel"},
-        {"{\"delay_samples\":1.5}", "delay_samples"},
-        {"{\"colour\":1}", "colour"},
-    };
-    for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
-        memset(&e, 0, sizeof e);
-        assert_int_equal(fesla_model_parse(&m, bad[i][0], strlen(bad[i][0]), &e), -1);
-        assert_string_equal(e.field, bad[i][1]);
+    const char *mj = "{\"delay_us\":47,\"uncertainty\":{\"f_rel\":[-0.02,0.02],"
+                     "\"zeta_rel\":[-0.1,0.1],\"gain_rel\":[-0.002,0.002],"
+                     "\"delay_us\":[-10,10]}}";
+    assert_int_equal(fesla_model_parse(&m, mj, strlen(mj), &e), 0);
+    fesla_pattern *p = pat(ARC);
+    fesla_plan *pl = fesla_plan_create(p, &m, NULL, &e);
+    assert_non_null(pl);
+    double ends[2][3][4] = {{{0, 0, 0, 0}, {0, 0, 0, 0}, {0, 0, 0, 0}},
+                            {{1, 1, 1, 1}, {1, 1, 1, 1}, {1, 1, 1, 1}}};
+    for (int c = 0; c < 2; c++) {
+        fesla_model t = fesla_model_box_point(&m, ends[c]);
+        fesla_summary s = judge(pl, &t, 1);
+        if (!(s.err_p99_um <= 0.2 && s.coverage >= 0.995 && s.keep_out_hits == 0))
+            fail_msg("box end %d: p99 %g coverage %g", c, s.err_p99_um, s.coverage);
     }
+    /* 5 % of gain is far outside the box: the arc about the start point comes out 0.2 um wide */
+    fesla_model big = m;
+    for (int k = 0; k < 3; k++)
+        big.axis[k].gain = 1.05, big.box[k].gain[1] = 1.05;
+    fesla_summary sl = judge(pl, &big, 0);
+    assert_true(sl.err_p99_um > 0.2);
+    fesla_plan_free(pl);
+    fesla_pattern_free(p);
 }
 
 int main(void)
@@ -386,9 +393,9 @@ int main(void)
         cmocka_unit_test(test_far_from_origin),
         cmocka_unit_test(test_keep_out_never_hit),
         cmocka_unit_test(test_stage_range_clips),
-        cmocka_unit_test(test_model_files),
         cmocka_unit_test(test_auto_keeps_the_shorter),
         cmocka_unit_test(test_low_coverage_is_warned),
+        cmocka_unit_test(test_gain_and_fractional_delay),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -93,6 +93,10 @@ model = tmp(json.dumps({"name": "stiff", "axes": {"x": {"f_hz": 200}, "y": {"f_h
 dm = json.loads(run("--model", model, ARC).stdout)
 expect(dm["model"] == "stiff" and dm["duration_s"] <= d["duration_s"], "--model FILE (a stiffer stage is no slower)")
 expect(json.loads(run("--model", "p545", ARC).stdout)["samples"] == d["samples"], "--model p545")
+P545_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "patterns",
+                         "models", "p545.json")
+expect(json.loads(run("--model", P545_FILE, ARC).stdout)["samples"] == d["samples"],
+       "patterns/models/p545.json is the built-in p545")
 with open(ARC) as f:
     text = f.read()
 expect(json.loads(run("-", stdin=text).stdout)["samples"] == d["samples"], "pattern on stdin (-)")
