@@ -1,7 +1,10 @@
-/* stage.c — the simulated stage: a PI E-727 + P-545 as the reference model says it behaves.
+/* stage.c — the simulated stage: a PI E-727 + P-545 that, like a real one, is not its model.
  *
- * The world's physics thread integrates the model (patterns/, DESIGN §4) at the servo rate;
- * this file is the controller's interface: set a setpoint (MOV, no trajectory shaping: the
+ * The world's physics thread integrates the stage's true dynamics (truth.c: per-axis
+ * frequency, damping, gain and fractional delay, a weak second resonance, x/y coupling; by
+ * default the `offset` stage of docs/drivers.md, `preset = p545` for the reference model
+ * itself) at the servo rate. The daemon is never told them: it learns the stage from waves
+ * and traces, as on hardware. This file is the controller's interface: set a setpoint (MOV, no trajectory shaping: the
  * closed loop's own step response is what you get), load a whole wave with its trigger lines
  * and start it hardware-timed (WAV/WGO), read the data recorder (DRR), stop (#24). Range and
  * following-error checks are the controller's; sensor noise is added to what it reports.
@@ -15,7 +18,8 @@
 
 struct stage_opts {
     struct sim_common_opts c;
-    double f_xy_hz, f_z_hz, zeta, noise_um;
+    struct sim_truth_opts t;
+    double noise_um;
     double min_um, max_um;
     double following_limit_um, on_target_um;
     int64_t max_wave;
@@ -24,12 +28,7 @@ struct stage_opts {
 
 static const struct fesla_option_spec stage_spec[] = {
     SIM_COMMON_OPTIONS(struct stage_opts),
-    {"f_xy_hz", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, f_xy_hz), "100", 1, 10000, NULL,
-     "closed-loop frequency of x and y"},
-    {"f_z_hz", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, f_z_hz), "150", 1, 10000, NULL,
-     "closed-loop frequency of z"},
-    {"zeta", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, zeta), "0.3", 0.01, 5, NULL,
-     "damping ratio of every axis"},
+    SIM_TRUTH_OPTIONS(struct stage_opts, t),
     {"noise_um", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, noise_um), "0.001", 0, 1, NULL,
      "sensor noise (rms) on reported positions"},
     {"min_um", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, min_um), "0", -1e4, 1e4, NULL,
@@ -81,8 +80,8 @@ static void stop_here(struct sim_world *w, int state, int64_t called)
     }
     if (w->wstate == WAVE_ARMED)
         w->wstate = state;
-    for (int k = 0; k < 3; k++)
-        w->setpoint[k] = w->x[k][0];
+    sim_phys_position(&w->phys, w->setpoint);
+    sim_phys_gain(&w->phys, w->setpoint, 0);
     w->lines = 0;
 }
 
@@ -120,13 +119,15 @@ static int stage_status(struct fesla_stage *s, struct fesla_stage_status *o, str
     struct sim_world *w = st->d.w;
     memset(o, 0, sizeof *o);
     pthread_mutex_lock(&w->mu);
+    double v[3];
+    sim_phys_velocity(&w->phys, v);
     for (int k = 0; k < 3; k++) {
         o->position_um[k] = w->measured[k];
         o->target_um[k] = w->setpoint[k];
         o->following_um[k] = w->setpoint[k] - w->measured[k];
-        if (fabs(o->following_um[k]) <= w->on_target_um && fabs(w->x[k][1]) < 10)
+        if (fabs(o->following_um[k]) <= w->on_target_um && fabs(v[k]) < 10)
             o->on_target |= 1u << k;
-        if (fabs(w->x[k][1]) >= 10)
+        if (fabs(v[k]) >= 10)
             o->moving |= 1u << k;
     }
     o->wave_running = w->wstate == WAVE_RUNNING || w->wstate == WAVE_ARMED;
@@ -310,10 +311,11 @@ static int stage_clear_fault(struct fesla_stage *s, struct fesla_derr *err)
     pthread_mutex_lock(&w->mu);
     w->fault = 0;
     for (int k = 0; k < 3; k++) { /* the push is gone; hold where the stage now is */
-        w->x[k][0] += w->disturbance[k];
+        sim_phys_shift(&w->phys, k, w->disturbance[k]);
         w->disturbance[k] = 0;
-        w->setpoint[k] = w->x[k][0];
     }
+    sim_phys_position(&w->phys, w->setpoint);
+    sim_phys_gain(&w->phys, w->setpoint, 0);
     if (w->wstate == WAVE_FAILED)
         w->wstate = WAVE_LOADED;
     pthread_mutex_unlock(&w->mu);
@@ -347,6 +349,9 @@ static int stage_create(const struct fesla_host *host, const char *name,
     if (o.min_um >= o.max_um)
         return fesla_fail(err, FESLA_E_INVALID, "%s: min_um: must be below max_um (got %g >= %g)",
                           name, o.min_um, o.max_um);
+    struct sim_truth truth;
+    if ((rc = sim_truth_resolve(&o.t, &truth, err, name)))
+        return rc;
     struct sim_stage *st = calloc(1, sizeof *st);
     if (!st)
         return fesla_fail(err, FESLA_E_NOMEM, "%s: out of memory", name);
@@ -366,14 +371,19 @@ static int stage_create(const struct fesla_host *host, const char *name,
     }
     w->has_stage = true;
     for (int k = 0; k < 3; k++) {
-        w->model.axis[k].f_hz = k < 2 ? o.f_xy_hz : o.f_z_hz;
-        w->model.axis[k].zeta = o.zeta;
-        w->model.axis[k].min_um = w->min_um[k] = o.min_um;
-        w->model.axis[k].max_um = w->max_um[k] = o.max_um;
+        w->min_um[k] = o.min_um;
+        w->max_um[k] = o.max_um;
         if (w->setpoint[k] < o.min_um || w->setpoint[k] > o.max_um)
-            w->setpoint[k] = w->x[k][0] = (o.min_um + o.max_um) / 2;
+            w->setpoint[k] = (o.min_um + o.max_um) / 2;
     }
-    fesla_dynamics_init(&w->dyn, &w->model, 1.0 / w->rate_hz);
+    if (sim_phys_init(&w->phys, &truth, 1.0 / w->rate_hz, w->setpoint)) {
+        w->has_stage = false;
+        pthread_mutex_unlock(&w->mu);
+        sim_dev_fini(&st->d);
+        free(st);
+        return fesla_fail(err, FESLA_E_INVALID, "%s: delay_us: longer than %d servo cycles", name,
+                          SIM_TRUTH_RING - 2);
+    }
     w->noise_um = o.noise_um;
     w->following_limit_um = o.following_limit_um;
     w->on_target_um = o.on_target_um;
@@ -387,7 +397,7 @@ static int stage_create(const struct fesla_host *host, const char *name,
 const struct fesla_factory sim_stage_factory = {
     .version = FESLA_FACTORY_VERSION,
     .kind = FESLA_KIND_STAGE,
-    .description = "3-axis piezo stage following the p545 reference model at 20 kHz",
+    .description = "3-axis piezo stage at 20 kHz with its own true dynamics (preset offset or p545)",
     .options = stage_spec,
     .create = stage_create,
 };

@@ -1,8 +1,8 @@
 /* world.c — the physics thread of the simulated instrument.
  *
  * Every servo tick (50 us at 20 kHz) the world: takes the stage command (the running wave's
- * sample, else the held setpoint), applies it through the model's input delay and exact ZOH
- * dynamics, drives the wave's trigger lines into the shutter and gate inputs, places each laser
+ * sample, else the held setpoint), applies it to the true stage (truth.c: its own frequency,
+ * damping, gain, fractional delay, second resonance and coupling, exact ZOH), drives the wave's trigger lines into the shutter and gate inputs, places each laser
  * pulse of the fixed rep-rate grid that falls in the tick (passed if the picker was enabled a
  * delay earlier, delivered if the shutter was open, landing at the stage's true position at
  * that instant), records the data-recorder trace, and checks the following error. Ticks are
@@ -91,7 +91,7 @@ void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3])
         n = w->tick - 1;
     if (n < 0 || n < w->tick - SIM_HISTORY + 1) {
         for (int k = 0; k < 3; k++)
-            out[k] = n < 0 ? w->hist[0][k] : w->x[k][0];
+            out[k] = n < 0 ? w->hist[0][k] : w->hist[(w->tick - 1) % SIM_HISTORY][k];
         return;
     }
     for (int k = 0; k < 3; k++)
@@ -128,8 +128,8 @@ static void ablate(struct sim_world *w, const double stage[3])
     w->nabl++;
 }
 
-/* Pulses whose time falls in tick n, with the input uin held over the tick. */
-static void pulses(struct sim_world *w, int64_t n, const double uin[3])
+/* Pulses whose time falls in tick n, with the tick's input already given to the stage. */
+static void pulses(struct sim_world *w, int64_t n)
 {
     int64_t tn = w->t0_ns + n * w->dt_ns, tend = tn + w->dt_ns;
     double period = 1e9 / w->rep_hz;
@@ -151,14 +151,9 @@ static void pulses(struct sim_world *w, int64_t n, const double uin[3])
             open = false;
         double pos[3] = {0, 0, 0};
         if (w->has_stage) {
-            fesla_dynamics sub;
-            fesla_dynamics_init(&sub, &w->model, (t - tn) * 1e-9);
-            double x[3][2];
-            memcpy(x, w->x, sizeof x);
-            if (t > tn)
-                fesla_dynamics_step(&sub, x, uin);
+            sim_phys_at(&w->phys, (t - tn) * 1e-9, pos);
             for (int k = 0; k < 3; k++)
-                pos[k] = x[k][0] + w->disturbance[k];
+                pos[k] += w->disturbance[k];
         }
         if (open) {
             w->delivered++;
@@ -176,8 +171,8 @@ static void fail_wave(struct sim_world *w, int code, const char *msg)
     w->fault = code;
     snprintf(w->wmsg, sizeof w->wmsg, "%s", msg);
     /* stop where the stage is; lines low */
-    for (int k = 0; k < 3; k++)
-        w->setpoint[k] = w->x[k][0];
+    sim_phys_position(&w->phys, w->setpoint);
+    sim_phys_gain(&w->phys, w->setpoint, 0);
     w->lines = 0;
 }
 
@@ -189,6 +184,7 @@ static void tick(struct sim_world *w)
     if (w->wstate == WAVE_ARMED && n >= w->wstart_tick) {
         w->wstate = WAVE_RUNNING;
         w->ntrace = 0;
+        sim_phys_gain(&w->phys, w->setpoint, 1); /* the stage's gain acts about where it starts */
         if (w->sync_to_wave) { /* the picker's divider is synchronised to the wave start */
             w->grid_anchor_ns = tn;
             w->next_pulse = 0;
@@ -196,8 +192,8 @@ static void tick(struct sim_world *w)
     }
     if (w->wstate == WAVE_RUNNING && w->wstop && n >= w->wstop_tick) {
         w->wstate = w->wstop_state; /* stopped where it was when safe() was called */
-        for (int k = 0; k < 3; k++)
-            w->setpoint[k] = w->x[k][0];
+        sim_phys_position(&w->phys, w->setpoint);
+        sim_phys_gain(&w->phys, w->setpoint, 0);
         w->wstop = false;
     }
     int64_t i = -1;
@@ -211,6 +207,7 @@ static void tick(struct sim_world *w)
             w->wstate = WAVE_DONE;
             i = -1;
             memcpy(cmd, w->setpoint, sizeof cmd);
+            sim_phys_gain(&w->phys, w->setpoint, 0);
         }
     } else {
         memcpy(cmd, w->setpoint, sizeof cmd);
@@ -224,18 +221,14 @@ static void tick(struct sim_world *w)
         switch_push(&w->gate, tn, !!(lines & FESLA_LINE_GATE));
     w->lines = lines;
 
-    memcpy(w->uhist[n % SIM_DELAY_RING], cmd, sizeof cmd);
-    int64_t j = n - w->model.delay_samples;
-    const double *uin = w->uhist[(j < 0 ? 0 : j) % SIM_DELAY_RING];
-    if (j < 0)
-        uin = w->uhist[0];
-
-    if (w->has_gate)
-        pulses(w, n, uin);
-
     double meas[3];
+    sim_phys_position(&w->phys, meas); /* at the start of the tick, before its input acts */
+    sim_phys_input(&w->phys, cmd);
+    if (w->has_gate)
+        pulses(w, n);
+
     for (int k = 0; k < 3; k++)
-        meas[k] = w->x[k][0] + w->disturbance[k] + (w->noise_um > 0 ? w->noise_um * sim_gauss(&w->rng) : 0);
+        meas[k] += w->disturbance[k] + (w->noise_um > 0 ? w->noise_um * sim_gauss(&w->rng) : 0);
     memcpy(w->measured, meas, sizeof meas);
     if (i >= 0) {
         if (w->ntrace < w->trace_cap) {
@@ -261,9 +254,11 @@ static void tick(struct sim_world *w)
         }
     }
     if (w->has_stage) {
-        fesla_dynamics_step(&w->dyn, w->x, uin);
+        sim_phys_step(&w->phys);
+        double pos[3];
+        sim_phys_position(&w->phys, pos);
         for (int k = 0; k < 3; k++)
-            w->hist[n % SIM_HISTORY][k] = w->x[k][0] + w->disturbance[k];
+            w->hist[n % SIM_HISTORY][k] = pos[k] + w->disturbance[k];
     }
     w->tick++;
 }
@@ -325,7 +320,6 @@ struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
     pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
     pthread_cond_init(&w->cv, &ca);
     pthread_condattr_destroy(&ca);
-    fesla_model_p545(&w->model);
     w->rate_hz = 20000;
     w->dt_ns = 50000;
     w->rep_hz = 16000;
@@ -337,14 +331,14 @@ struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
     w->rng = 0x5eed5eed ^ (uint64_t)world_now_ns();
     for (int k = 0; k < 3; k++) {
         w->min_um[k] = 0, w->max_um[k] = 200;
-        w->setpoint[k] = w->x[k][0] = 100;
+        w->setpoint[k] = 100;
         w->specimen_origin_stage[k] = 100;
     }
-    for (int i = 0; i < SIM_DELAY_RING; i++)
-        memcpy(w->uhist[i], w->setpoint, sizeof w->setpoint);
     for (int i = 0; i < SIM_HISTORY; i++)
         memcpy(w->hist[i], w->setpoint, sizeof w->setpoint);
-    fesla_dynamics_init(&w->dyn, &w->model, 1.0 / w->rate_hz);
+    struct sim_truth truth;
+    sim_truth_preset(1, &truth); /* until a stage is created with its own */
+    sim_phys_init(&w->phys, &truth, 1.0 / w->rate_hz, w->setpoint);
     /* tick 0 on a whole millisecond, so batches and ticks line up */
     w->t0_ns = world_now_ns() / 1000000 * 1000000;
     w->grid_anchor_ns = w->t0_ns;

@@ -16,12 +16,12 @@
 
 #include "fesla-driver.h"
 #include "fesla-patterns.h"
+#include "truth.h"
 
 #include <pthread.h>
 #include <stdbool.h>
 #include <stdint.h>
 
-#define SIM_DELAY_RING 64
 #define SIM_EVENTS 64
 #define SIM_HISTORY 65536 /* ticks of true position kept for the camera (3.3 s at 20 kHz) */
 
@@ -61,11 +61,8 @@ struct sim_world {
 
     /* stage */
     bool has_stage;
-    fesla_model model;
-    fesla_dynamics dyn;
-    double x[3][2];              /* true state */
+    struct sim_phys phys;        /* the true stage (truth.h): the daemon never sees it */
     double setpoint[3];
-    double uhist[SIM_DELAY_RING][3];
     double min_um[3], max_um[3];
     double noise_um;
     uint64_t rng;

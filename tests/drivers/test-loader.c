@@ -77,7 +77,7 @@ static void test_create_errors(void **st)
     struct fesla_options o2 = {1, &worse};
     assert_int_equal(fesla_loader_create(l, "sim", FESLA_KIND_STAGE, &host, "stage", &o2, &dev, &e),
                      FESLA_E_INVALID);
-    assert_string_equal(e.message, "stage: zeta: must be in [0.01, 5] (got -3)");
+    assert_string_equal(e.message, "stage: zeta: must be in [0, 5] (got -3)");
     /* a good one, and its table version checked */
     struct fesla_option w = {"world", "loader-test"};
     struct fesla_options o3 = {1, &w};

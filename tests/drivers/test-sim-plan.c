@@ -3,7 +3,8 @@
  * fesla-plan's samples go to the sim stage as a wave (stage = anchor - sample position), its
  * gate and shutter columns as the wave's trigger lines driving the sim picker and an external
  * shutter. The sim runs the same reference model with its own code (world.c) and its own
- * timing rules for the picker's delay and the blade's delays; the pulses it delivers must be
+ * timing rules for the picker's delay and the blade's delays, on a stage that is exactly the
+ * planner's model (`preset = p545`); the pulses it delivers must be
  * the ones the planner predicted, one for one, and land on the intended surface.
  */
 #include <setjmp.h>
@@ -54,7 +55,7 @@ static void run_pattern(const char *file)
 
     char world[64];
     snprintf(world, sizeof world, "plan-%s", file);
-    struct fesla_stage *st = DEV(FESLA_KIND_STAGE, world, "noise_um=0");
+    struct fesla_stage *st = DEV(FESLA_KIND_STAGE, world, "preset=p545", "noise_um=0");
     struct fesla_gate *g = DEV(FESLA_KIND_GATE, world);
     struct fesla_shutter *sh = DEV(FESLA_KIND_SHUTTER, world, "external=true");
     struct fesla_derr e;
