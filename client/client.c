@@ -1,7 +1,16 @@
-/* client.c — libfesla-client (see fesla-client.h). */
+/* client.c — libfesla-client (see fesla-client.h).
+ *
+ * The command socket is a DEALER with ZMQ_IMMEDIATE: a request is queued only on a connection
+ * that has completed its handshake (and, with CURVE, been admitted by the daemon's ZAP
+ * handler). So a call first waits up to the connect timeout (1 s by default) for the socket to
+ * become writable, and a missing daemon fails in about a second instead of after the reply
+ * timeout. A socket monitor tells why a connection did not come: nothing listening, or the
+ * daemon refused the handshake (a key it does not list, plain against CURVE).
+ */
 #include "fesla-client.h"
 
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -9,12 +18,13 @@
 #include <zmq.h>
 
 struct fesla_client {
-    void *ctx, *cmd, *sub;
-    char events[512];
+    void *ctx, *cmd, *sub, *mon;
+    char command[512], events[512];
     fesla_client_curve curve;
     int has_curve;
-    int timeout_ms;
+    int timeout_ms, connect_timeout_ms;
     unsigned long next_id;
+    int refused; /* the last handshake failure the monitor saw: a ZMQ_EVENT_HANDSHAKE_* bit */
 };
 
 static void set_err(fesla_client_error *e, const char *code, const char *field, const char *fmt, ...)
@@ -53,6 +63,8 @@ fesla_client *fesla_client_new(const char *command, const char *events,
         return NULL;
     }
     c->timeout_ms = 30000;
+    c->connect_timeout_ms = 1000;
+    snprintf(c->command, sizeof c->command, "%s", command ? command : FESLA_DEFAULT_COMMAND);
     snprintf(c->events, sizeof c->events, "%s", events ? events : FESLA_DEFAULT_EVENTS);
     if (curve) {
         if (strlen(curve->public_key) != 40 || strlen(curve->secret_key) != 40 ||
@@ -66,9 +78,17 @@ fesla_client *fesla_client_new(const char *command, const char *events,
     }
     c->ctx = zmq_ctx_new();
     c->cmd = socket_for(c, ZMQ_DEALER);
-    if (zmq_connect(c->cmd, command ? command : FESLA_DEFAULT_COMMAND)) {
-        set_err(err, "connection", NULL, "%s: %s", command ? command : FESLA_DEFAULT_COMMAND,
-                zmq_strerror(zmq_errno()));
+    int one = 1;
+    zmq_setsockopt(c->cmd, ZMQ_IMMEDIATE, &one, sizeof one);
+    if (zmq_socket_monitor(c->cmd, "inproc://fesla-client-monitor",
+                           ZMQ_EVENT_HANDSHAKE_FAILED_AUTH | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                               ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) == 0) {
+        c->mon = zmq_socket(c->ctx, ZMQ_PAIR);
+        zmq_setsockopt(c->mon, ZMQ_LINGER, &(int){0}, sizeof(int));
+        zmq_connect(c->mon, "inproc://fesla-client-monitor");
+    }
+    if (zmq_connect(c->cmd, c->command)) {
+        set_err(err, "connection", NULL, "%s: %s", c->command, zmq_strerror(zmq_errno()));
         fesla_client_free(c);
         return NULL;
     }
@@ -83,11 +103,18 @@ void fesla_client_free(fesla_client *c)
         zmq_close(c->cmd);
     if (c->sub)
         zmq_close(c->sub);
+    if (c->mon)
+        zmq_close(c->mon);
     zmq_ctx_term(c->ctx);
     free(c);
 }
 
 void fesla_client_set_timeout(fesla_client *c, int timeout_ms) { c->timeout_ms = timeout_ms; }
+
+void fesla_client_set_connect_timeout(fesla_client *c, int timeout_ms)
+{
+    c->connect_timeout_ms = timeout_ms;
+}
 
 static long long now_ms(void)
 {
@@ -96,8 +123,59 @@ static long long now_ms(void)
     return t.tv_sec * 1000LL + t.tv_nsec / 1000000;
 }
 
+/* What the monitor says: remember the last handshake failure. */
+static void read_monitor(fesla_client *c)
+{
+    for (;;) {
+        unsigned char ev[6];
+        if (!c->mon || zmq_recv(c->mon, ev, sizeof ev, ZMQ_DONTWAIT) < (int)sizeof ev)
+            return;
+        char addr[256];
+        zmq_recv(c->mon, addr, sizeof addr, ZMQ_DONTWAIT); /* the endpoint, second frame */
+        uint16_t kind;
+        memcpy(&kind, ev, sizeof kind);
+        c->refused = kind;
+    }
+}
+
+/* Wait until a request can go out on a completed connection; -1 with err set if none comes
+ * within the connect timeout. */
+static int wait_connected(fesla_client *c, const char *cmd, fesla_client_error *err)
+{
+    long long end = now_ms() + c->connect_timeout_ms;
+    for (;;) {
+        zmq_pollitem_t it[2] = {{c->cmd, 0, ZMQ_POLLOUT, 0}, {c->mon, 0, ZMQ_POLLIN, 0}};
+        long long left = end - now_ms();
+        int rc = zmq_poll(it, c->mon ? 2 : 1, left > 0 ? left : 0);
+        if (rc > 0 && (it[0].revents & ZMQ_POLLOUT))
+            return 0;
+        if (rc > 0 && (it[1].revents & ZMQ_POLLIN))
+            read_monitor(c);
+        if (left > 0)
+            continue;
+        if (c->refused == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH)
+            set_err(err, "connection", NULL,
+                    "%s: feslad at %s refused this client's CURVE key (not in its clients file)",
+                    cmd, c->command);
+        else if (c->refused)
+            set_err(err, "connection", NULL,
+                    "%s: feslad at %s refused the handshake (CURVE on one side only, or the wrong "
+                    "server key?)", cmd, c->command);
+        else
+            set_err(err, "connection", NULL,
+                    "%s: no feslad at %s (nothing accepted the connection within %.1f s; is it "
+                    "running, with these endpoints?)", cmd, c->command,
+                    c->connect_timeout_ms / 1000.0);
+        return -1;
+    }
+}
+
 json_t *fesla_call(fesla_client *c, const char *cmd, json_t *args, fesla_client_error *err)
 {
+    if (wait_connected(c, cmd, err)) {
+        json_decref(args);
+        return NULL;
+    }
     unsigned long id = ++c->next_id;
     json_t *req = json_pack("{sIssso}", "id", (json_int_t)id, "cmd", cmd, "args",
                             args ? args : json_object());

@@ -25,7 +25,8 @@ extern "C" {
 typedef struct fesla_client fesla_client;
 
 typedef struct fesla_client_error {
-    char code[32];       /* the API's error code, or "timeout", "connection", "local" */
+    char code[32];       /* the API's error code, or "timeout" (no reply in time), "connection"
+                            (no daemon, or it refused the handshake), "local" */
     char message[640];
     char field[160];     /* the argument at fault, "" if none */
 } fesla_client_error;
@@ -42,6 +43,9 @@ fesla_client *fesla_client_new(const char *command, const char *events,
 void fesla_client_free(fesla_client *c);
 /* Default reply timeout for the calls below (ms, default 30000). */
 void fesla_client_set_timeout(fesla_client *c, int timeout_ms);
+/* How long a call waits for a connection to the daemon before it fails with "connection"
+ * (ms, default 1000): no daemon, or one that refuses this client's key, fails that fast. */
+void fesla_client_set_connect_timeout(fesla_client *c, int timeout_ms);
 
 /* Any command: args is taken (may be NULL). */
 json_t *fesla_call(fesla_client *c, const char *cmd, json_t *args, fesla_client_error *err);

@@ -18,6 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <time.h>
 #include <unistd.h>
 
 static fesla_client *C;
@@ -119,6 +120,135 @@ static int wants_help(int argc, char **argv)
 }
 
 /* ---- text views --------------------------------------------------------------------------------- */
+
+static const char *str(json_t *o, const char *k)
+{
+    const char *v = json_string_value(json_object_get(o, k));
+    return v ? v : "";
+}
+
+static double num(json_t *o, const char *k) { return json_number_value(json_object_get(o, k)); }
+
+static long long integer(json_t *o, const char *k)
+{
+    json_t *v = json_object_get(o, k);
+    return json_is_integer(v) ? (long long)json_integer_value(v) : (long long)json_number_value(v);
+}
+
+static void show_hello(json_t *r)
+{
+    json_t *dv = json_object_get(r, "devices");
+    printf("%s %s, API %lld; you are %s (auth %s)\n", str(r, "server"), str(r, "version"),
+           integer(r, "api"), str(r, "role"), str(r, "auth"));
+    printf("devices   stage %s, shutter %s, gate %s, camera %s\n", str(dv, "stage"),
+           str(dv, "shutter"), str(dv, "gate"), *str(dv, "camera") ? str(dv, "camera") : "none");
+}
+
+static void show_vec(const char *label, json_t *a, const char *unit)
+{
+    printf("%s", label);
+    for (size_t k = 0; k < json_array_size(a); k++)
+        printf("%s%g", k ? ", " : "", json_number_value(json_array_get(a, k)));
+    printf("%s\n", unit);
+}
+
+static void show_config(json_t *r)
+{
+    json_t *in = json_object_get(r, "instrument"), *cal = json_object_get(r, "calibration");
+    json_t *dv = json_object_get(r, "devices");
+    printf("devices      stage %s, shutter %s, gate %s, camera %s\n", str(dv, "stage"),
+           str(dv, "shutter"), str(dv, "gate"), *str(dv, "camera") ? str(dv, "camera") : "none");
+    show_vec("stage min    ", json_object_get(in, "stage_min_um"), " um");
+    show_vec("stage max    ", json_object_get(in, "stage_max_um"), " um");
+    printf("servo        %g Hz, waves up to %lld samples; stage model %s\n", num(in, "servo_rate_hz"),
+           integer(in, "max_wave"), str(r, "model"));
+    printf("laser        %g Hz pulses; gate delay %g us; shutter opens in %g ms, closes in %g ms%s\n",
+           num(in, "rep_rate_hz"), 1e6 * num(in, "gate_delay_s"), 1e3 * num(in, "shutter_open_delay_s"),
+           1e3 * num(in, "shutter_close_delay_s"),
+           json_is_true(json_object_get(in, "shutter_line")) ? " (driven by the wave's line)" : "");
+    printf("calibration  %g um/pixel, laser focus at pixel ", num(cal, "um_per_pixel"));
+    show_vec("", json_object_get(cal, "focus_pixel"), "");
+    show_vec("             image (u, v) -> stage (x, y): ", json_object_get(cal, "image_to_stage"), "");
+    show_vec("             sample -> stage rotation R: ", json_object_get(cal, "R"), "");
+    const char *sec;
+    json_t *o, *conf = json_object_get(r, "config");
+    printf("\nconfiguration (%s):\n", str(conf, "source"));
+    json_object_foreach(conf, sec, o)
+    {
+        if (!json_is_object(o))
+            continue;
+        printf("[%s]\n", sec);
+        const char *k;
+        json_t *v;
+        json_object_foreach(o, k, v) printf("%s = %s\n", k, json_string_value(v));
+    }
+}
+
+static void show_move(json_t *r)
+{
+    json_t *t = json_object_get(r, "target");
+    int settled = json_is_true(json_object_get(r, "settled"));
+    printf("stage %s %.3f, %.3f, %.3f um", settled ? "at" : "moving to",
+           json_number_value(json_array_get(t, 0)), json_number_value(json_array_get(t, 1)),
+           json_number_value(json_array_get(t, 2)));
+    if (!settled && *str(r, "message"))
+        printf(" (%s)", str(r, "message"));
+    printf("\n");
+}
+
+static void show_arm(json_t *r)
+{
+    printf("armed for %.1f s: cuts are allowed until then (feslactl disarm ends it)\n",
+           num(r, "expires_in_s"));
+}
+
+static void show_disarm(json_t *r)
+{
+    printf("%s\n", json_is_true(json_object_get(r, "was_armed")) ? "disarmed" : "was not armed");
+}
+
+static void show_abort(json_t *r)
+{
+    if (json_is_true(json_object_get(r, "aborted")) && json_object_get(r, "cut_id"))
+        printf("aborted cut %lld: beam off, stage stopped\n", integer(r, "cut_id"));
+    else if (json_is_true(json_object_get(r, "aborted")))
+        printf("aborted the motion: beam off, stage stopped\n");
+    else
+        printf("nothing was running; the beam is off\n");
+}
+
+static void show_cleared(json_t *r)
+{
+    printf("%s\n", json_is_true(json_object_get(r, "cleared")) ? "fault cleared" : str(r, "message"));
+}
+
+static void show_acquired(json_t *r)
+{
+    if (json_is_false(json_object_get(r, "stopped"))) {
+        printf("%s\n", str(r, "message"));
+        return;
+    }
+    printf("%s: %lld frames, %lld dropped, %.1f MB in %.1f s: %s\n", str(r, "state"),
+           integer(r, "frames"), integer(r, "drops"), integer(r, "file_bytes") / 1e6,
+           num(r, "elapsed_s"), str(r, "path"));
+    if (*str(r, "reason"))
+        printf("reason: %s\n", str(r, "reason"));
+}
+
+static void show_started(json_t *r)
+{
+    printf("acquiring %lldx%lld frames every %g s (%g ms exposure) to %s (%s)", integer(r, "width"),
+           integer(r, "height"), num(r, "interval_s"), 1e3 * num(r, "exposure_s"), str(r, "path"),
+           str(r, "format"));
+    if (integer(r, "frames_expected") > 0)
+        printf(", %lld frames", integer(r, "frames_expected"));
+    printf("\n");
+}
+
+static void show_protocol_abort(json_t *r)
+{
+    printf("%s\n", json_is_true(json_object_get(r, "aborted")) ? "protocol aborted" : "no protocol was running");
+}
 
 static void show_status(json_t *s)
 {
@@ -554,7 +684,7 @@ static int cmd_move(int argc, char **argv)
     if (!axes)
         return usage_error("move", "give X,Y,Z or --x/--y/--z");
     fesla_client_error e;
-    return done(fesla_stage_move(C, t, axes, wait, &e), &e, NULL);
+    return done(fesla_stage_move(C, t, axes, wait, &e), &e, show_move);
 }
 
 static int cmd_arm(int argc, char **argv)
@@ -566,7 +696,7 @@ static int cmd_arm(int argc, char **argv)
     if (argc != 2 || parse_list(argv[1], &s, 1))
         return usage_error("arm", "needs SECONDS");
     fesla_client_error e;
-    return done(fesla_arm(C, s, &e), &e, NULL);
+    return done(fesla_arm(C, s, &e), &e, show_arm);
 }
 
 static void progress_line(json_t *ev)
@@ -594,7 +724,7 @@ static int cmd_acquire(int argc, char **argv)
     if (!strcmp(argv[1], "stop")) {
         if (argc > 2)
             return usage_error("acquire stop", "takes no arguments");
-        return done(fesla_acquire_stop(C, &e), &e, NULL);
+        return done(fesla_acquire_stop(C, &e), &e, show_acquired);
     }
     if (strcmp(argv[1], "start"))
         return usage_error("acquire", "start or stop (got %s)", argv[1]);
@@ -638,8 +768,8 @@ static int cmd_acquire(int argc, char **argv)
     if (!detach)
         fesla_subscribe(C, "acquire", &e);
     json_t *res = fesla_acquire_start(C, a, &e);
-    if (!res || detach)
-        return done(res, &e, NULL);
+    if (!res || detach || json_out)
+        return done(res, &e, show_started);
     fprintf(stderr, "acquiring to %s\n", json_string_value(json_object_get(res, "path")));
     json_decref(res);
     signal(SIGINT, on_sigint);
@@ -673,6 +803,54 @@ static int cmd_acquire(int argc, char **argv)
     return rc;
 }
 
+/* One protocol event, as `protocol run` and `watch` print it. */
+static void print_protocol_event(json_t *ev)
+{
+    printf("%8.3f s  %-8s %s %s", num(ev, "t_s"), str(ev, "state"), str(ev, "step"), str(ev, "kind"));
+    if (json_object_get(ev, "cut_id"))
+        printf(" cut %lld %s, %lld pulses", integer(ev, "cut_id"), str(ev, "status"), integer(ev, "pulses"));
+    if (json_object_get(ev, "label"))
+        printf(" \"%s\"", str(ev, "label"));
+    if (json_object_get(ev, "reason"))
+        printf(": %s", str(ev, "reason"));
+    printf("\n");
+}
+
+/* One event as a line of text: the local time, the topic and what it says. */
+static void print_event(const char *topic, json_t *ev)
+{
+    time_t t = (time_t)num(ev, "t");
+    struct tm tm;
+    localtime_r(&t, &tm);
+    printf("%02d:%02d:%02d.%03d %-8s ", tm.tm_hour, tm.tm_min, tm.tm_sec,
+           (int)(fmod(num(ev, "t"), 1) * 1000), topic);
+    if (!strcmp(topic, "state")) {
+        printf("%s%s", str(ev, "state"), json_is_true(json_object_get(ev, "armed")) ? ", armed" : "");
+        printf("%s%s\n", *str(ev, "reason") ? ": " : "", str(ev, "reason"));
+    } else if (!strcmp(topic, "cut")) {
+        show_cut(ev);
+    } else if (!strcmp(topic, "acquire")) {
+        printf("%s %s: %lld frames, %lld dropped, %.1f MB/s, %.1f s%s%s\n", str(ev, "state"),
+               str(ev, "path"), integer(ev, "frames"), integer(ev, "drops"), num(ev, "mb_s"),
+               num(ev, "elapsed_s"), *str(ev, "reason") ? ": " : "", str(ev, "reason"));
+    } else if (!strcmp(topic, "frame")) {
+        printf("#%lld at %.3f s, %lldx%lld (decimated by %lld)\n", integer(ev, "index"),
+               num(ev, "t_camera_s"), integer(ev, "width"), integer(ev, "height"), integer(ev, "step"));
+    } else if (!strcmp(topic, "protocol")) {
+        print_protocol_event(ev);
+    } else if (!strcmp(topic, "fault")) {
+        printf("%s%s%s\n", json_is_true(json_object_get(ev, "active")) ? str(ev, "code") : "",
+               json_is_true(json_object_get(ev, "active")) ? ": " : "", str(ev, "message"));
+    } else if (!strcmp(topic, "log")) {
+        printf("%s: %s\n", str(ev, "level"), str(ev, "message"));
+    } else {
+        json_object_del(ev, "data"); /* pixels */
+        char *j = json_dumps(ev, JSON_COMPACT);
+        printf("%s\n", j ? j : "");
+        free(j);
+    }
+}
+
 static int cmd_watch(int argc, char **argv)
 {
     static const char H[] = "usage: feslactl watch [--json] [--count N] [--timeout S] [TOPIC...]\n"
@@ -698,6 +876,10 @@ static int cmd_watch(int argc, char **argv)
         } else
             return usage_error("watch", "unexpected %s", argv[i]);
     }
+    json_t *h = fesla_hello(C, &e); /* no daemon: say so now, not after waiting for events */
+    if (!h)
+        return failed(&e);
+    json_decref(h);
     if (!topics && fesla_subscribe(C, "", &e))
         return failed(&e);
     signal(SIGINT, on_sigint);
@@ -716,10 +898,7 @@ static int cmd_watch(int argc, char **argv)
             free(t);
             json_decref(line);
         } else {
-            json_object_del(ev, "data"); /* a preview's pixels */
-            char *t = json_dumps(ev, JSON_COMPACT);
-            printf("%-9s %s\n", topic, t);
-            free(t);
+            print_event(topic, ev);
             json_decref(ev);
         }
         fflush(stdout);
@@ -739,7 +918,7 @@ static int cmd_protocol(int argc, char **argv)
         return printf("%s", H), argc < 2 ? 2 : 0;
     fesla_client_error e;
     if (!strcmp(argv[1], "abort"))
-        return done(fesla_protocol_abort(C, &e), &e, NULL);
+        return done(fesla_protocol_abort(C, &e), &e, show_protocol_abort);
     int dry = 0;
     const char *file = NULL;
     for (int i = 1; i < argc; i++) {
@@ -798,18 +977,7 @@ static int cmd_protocol(int argc, char **argv)
             printf("%s\n", t);
             free(t);
         } else {
-            printf("%8.3f s  %-8s %s %s", json_number_value(json_object_get(ev, "t_s")), st,
-                   json_string_value(json_object_get(ev, "step")) ? json_string_value(json_object_get(ev, "step")) : "",
-                   json_string_value(json_object_get(ev, "kind")) ? json_string_value(json_object_get(ev, "kind")) : "");
-            if (json_object_get(ev, "cut_id"))
-                printf(" cut %lld %s, %lld pulses", (long long)json_integer_value(json_object_get(ev, "cut_id")),
-                       json_string_value(json_object_get(ev, "status")),
-                       (long long)json_integer_value(json_object_get(ev, "pulses")));
-            if (json_object_get(ev, "label"))
-                printf(" \"%s\"", json_string_value(json_object_get(ev, "label")));
-            if (json_object_get(ev, "reason"))
-                printf(": %s", json_string_value(json_object_get(ev, "reason")));
-            printf("\n");
+            print_protocol_event(ev);
         }
         fflush(stdout);
         int end = st && (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "aborted"));
@@ -963,14 +1131,15 @@ int main(int argc, char **argv)
     if (!strcmp(c, "status"))
         rc = simple(sub_argc, sub, c, "usage: feslactl status\n", fesla_status, show_status);
     else if (!strcmp(c, "hello"))
-        rc = simple(sub_argc, sub, c, "usage: feslactl hello\n", fesla_hello, NULL);
+        rc = simple(sub_argc, sub, c, "usage: feslactl hello\n", fesla_hello, show_hello);
     else if (!strcmp(c, "config"))
-        rc = simple(sub_argc, sub, c, "usage: feslactl config\n", fesla_config_get, NULL);
+        rc = simple(sub_argc, sub, c, "usage: feslactl config\n  The devices, the instrument's figures, the calibration and the configuration.\n",
+                    fesla_config_get, show_config);
     else if (!strcmp(c, "disarm"))
-        rc = simple(sub_argc, sub, c, "usage: feslactl disarm\n", fesla_disarm, NULL);
+        rc = simple(sub_argc, sub, c, "usage: feslactl disarm\n", fesla_disarm, show_disarm);
     else if (!strcmp(c, "abort"))
         rc = simple(sub_argc, sub, c, "usage: feslactl abort\n  Stop the beam and the motion now.\n",
-                    fesla_abort, NULL);
+                    fesla_abort, show_abort);
     else if (!strcmp(c, "fault")) {
         if (sub_argc >= 2 && wants_help(sub_argc, sub)) {
             printf("usage: feslactl fault clear\n");
@@ -979,7 +1148,7 @@ int main(int argc, char **argv)
         else if (sub_argc != 2 || strcmp(sub[1], "clear"))
             rc = usage_error("fault", "only `fault clear`");
         else
-            rc = done(fesla_fault_clear(C, &e), &e, NULL);
+            rc = done(fesla_fault_clear(C, &e), &e, show_cleared);
     } else if (!strcmp(c, "move"))
         rc = cmd_move(sub_argc, sub);
     else if (!strcmp(c, "plan"))

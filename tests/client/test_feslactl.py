@@ -6,6 +6,7 @@ the SVG parses and draws the pulses, the CSV matches fesla-plan's, the keys open
 """
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -31,32 +32,53 @@ def test_status_hello_config():
         assert r.returncode == 0 and "state     idle" in r.stdout and "shutter   closed" in r.stdout, r
         r = ctl(d, "--json", "status")
         assert json.loads(r.stdout)["state"] == "idle"
-        assert json.loads(ctl(d, "hello").stdout)["server"] == "feslad"
-        assert json.loads(ctl(d, "config").stdout)["instrument"]["servo_rate_hz"] == 20000
+        assert json.loads(ctl(d, "--json", "hello").stdout)["server"] == "feslad"
+        r = ctl(d, "hello")
+        assert r.stdout.startswith("feslad ") and "you are operator (auth none)" in r.stdout, r
+        assert "camera sim" in r.stdout, r
+        conf = json.loads(ctl(d, "--json", "config").stdout)
+        assert conf["instrument"]["servo_rate_hz"] == 20000
+        r = ctl(d, "config")  # the same facts, as text
+        assert "servo        20000 Hz" in r.stdout, r
+        assert "%g um/pixel" % conf["calibration"]["um_per_pixel"] in r.stdout, r
+        assert "[camera]\ndriver = sim\n" in r.stdout, r
 
 
 def test_move_arm_cut_abort():
     with Daemon() as d:
         r = ctl(d, "move", "101,100,99")
-        assert r.returncode == 0 and json.loads(r.stdout)["settled"] is True, r
-        r = ctl(d, "move", "--x", "100", "--z", "100")
+        assert r.returncode == 0 and r.stdout == "stage at 101.000, 100.000, 99.000 um\n", r
+        r = ctl(d, "--json", "move", "--x", "100", "--z", "100")
         assert json.loads(r.stdout)["target"] == [100.0, 100.0, 100.0], r
+        assert json.loads(r.stdout)["settled"] is True, r
         r = ctl(d, "cut", "--pattern", ARC, "--at-stage", "100,100,100")
         assert r.returncode == 1 and "not_armed" in r.stderr, r
-        assert json.loads(ctl(d, "arm", "10").stdout)["armed"] is True
+        r = ctl(d, "arm", "10")
+        assert r.stdout.startswith("armed for 10.0 s"), r
+        assert json.loads(ctl(d, "--json", "arm", "20").stdout)["armed"] is True
         r = ctl(d, "cut", "--pattern", ARC, "--at-stage", "100,100,100")
         assert r.returncode == 0 and "done: 916 pulses" in r.stdout and "coverage 100.00 %" in r.stdout, r
         inline = json.dumps(pattern("arc_front_Tm"))
         r = ctl(d, "--json", "cut", "--pattern", inline, "--at-pixel", "256,256")
         assert r.returncode == 0 and json.loads(r.stdout)["status"] == "done", r
-        r = ctl(d, "--json", "cut", "--pattern", os.path.join(os.path.dirname(ARC), "cylinder_open_y.json"),
-                "--at-stage", "100,100,100", "--no-wait")
+        # a 2.7 s plane: long enough for a second command to reach it while it runs, under load
+        big = json.dumps({"type": "plane", "normal": [0, 0, 1], "width": 40, "height": 40, "up": [0, 1, 0]})
+        r = ctl(d, "--json", "cut", "--pattern", big, "--at-stage", "100,100,100", "--no-wait")
         assert json.loads(r.stdout)["status"] == "running", r
-        r = ctl(d, "--json", "abort")
-        assert json.loads(r.stdout)["aborted"] is True, r
-        time.sleep(0.5)
-        assert json.loads(ctl(d, "--json", "status").stdout)["last_cut"]["status"] == "aborted"
-        assert json.loads(ctl(d, "disarm").stdout)["armed"] is False
+        r = ctl(d, "abort")
+        assert r.stdout.startswith("aborted cut "), r
+        cut_id = int(r.stdout.split()[2].rstrip(":"))
+        for _ in range(100):
+            last = json.loads(ctl(d, "--json", "status").stdout)["last_cut"]
+            if last and last["cut_id"] == cut_id:
+                break
+            time.sleep(0.1)
+        assert last["status"] == "aborted", last
+        r = ctl(d, "abort")
+        assert r.stdout == "nothing was running; the beam is off\n", r
+        assert ctl(d, "disarm").stdout == "disarmed\n"
+        assert json.loads(ctl(d, "--json", "disarm").stdout)["armed"] is False
+        assert ctl(d, "disarm").stdout == "was not armed\n"
 
 
 def test_plan_svg_and_csv():
@@ -95,7 +117,8 @@ def test_fault_clear_and_errors():
         r = ctl(d, "arm", "5")
         assert r.returncode == 1 and r.stderr.startswith("feslactl: fault:"), r
         r = ctl(d, "fault", "clear")
-        assert r.returncode == 0 and json.loads(r.stdout)["cleared"] is True, r
+        assert r.returncode == 0 and r.stdout == "fault cleared\n", r
+        assert ctl(d, "fault", "clear").stdout == "no fault\n"
         assert ctl(d, "fault").returncode == 2
         r = ctl(d, "acquire", "start", "--path", "x", "--frames", "2")
         assert r.returncode == 1 and "no [camera]" in r.stderr, r
@@ -108,10 +131,19 @@ def test_acquire_watch_and_protocols():
         time.sleep(0.5)
         r = ctl(d, "acquire", "start", "--path", "a.h5", "--frames", "500", "--interval", "0.04",
                 "--exposure", "5", "--roi", "0,0,128,128")
-        assert r.returncode == 0 and json.loads(r.stdout)["path"].endswith("/a.h5"), r
+        assert r.returncode == 0 and r.stdout.startswith("acquiring 128x128 frames every 0.04 s (5 ms exposure) to "), r
+        assert "/a.h5 (hdf5), 500 frames" in r.stdout, r
         time.sleep(1)
         r = ctl(d, "--json", "acquire", "stop")
         assert json.loads(r.stdout)["state"] == "done", r
+        r = ctl(d, "acquire", "stop")
+        assert r.stdout == "no acquisition is running\n", r
+        r = ctl(d, "--json", "acquire", "start", "--path", "b.h5", "--interval", "0.05",
+                "--exposure", "5", "--roi", "0,0,64,64")
+        assert json.loads(r.stdout)["path"].endswith("/b.h5"), r
+        time.sleep(0.5)
+        r = ctl(d, "acquire", "stop")
+        assert re.match(r"^done: \d+ frames, \d+ dropped, [0-9.]+ MB in [0-9.]+ s: /.*/b.h5\n$", r.stdout), r
         proto = os.path.join(PROTOCOLS, "fig4a_metaphase_plane.json")
         r = ctl(d, "protocol", "run", proto, "--dry-run")
         assert r.returncode == 0 and "steps[3]" in r.stdout and "cut" in r.stdout, r
@@ -145,12 +177,30 @@ def test_keygen_opens_a_curve_daemon():
     d = Daemon(conf, wait=False)
     try:
         time.sleep(1.5)
-        r = ctl(d, "--key", "me.key", "--server-key", "server.pub", "hello")
+        r = ctl(d, "--key", "me.key", "--server-key", "server.pub", "--json", "hello")
         assert r.returncode == 0 and json.loads(r.stdout)["role"] == "operator", (r, d.text())
-        r = ctl(d, "--timeout", "1", "hello")  # no key: no answer
-        assert r.returncode == 3 and "timeout" in r.stderr, r
+        r = ctl(d, "hello")  # no key: the handshake is refused, and feslactl says so
+        assert r.returncode == 3 and "refused the handshake" in r.stderr, r
+        subprocess.run([FESLACTL, "keygen", "stranger"], capture_output=True)
+        r = ctl(d, "--key", "stranger.key", "--server-key", "server.pub", "hello")
+        assert r.returncode == 3 and "refused this client's CURVE key" in r.stderr, r
     finally:
         assert d.stop() == 0
+
+
+def test_watch_prints_text():
+    with Daemon() as d:
+        w = subprocess.Popen([FESLACTL, "--events", d.events, "--endpoint", d.command, "watch",
+                              "--timeout", "8", "state", "acquire", "frame"], stdout=subprocess.PIPE, text=True)
+        time.sleep(0.5)
+        ctl(d, "acquire", "start", "--path", "w.h5", "--frames", "12", "--interval", "0.05",
+            "--exposure", "5", "--roi", "0,0,64,64", "--preview-hz", "10")
+        out = w.communicate(timeout=30)[0].splitlines()
+        stamp = r"^\d\d:\d\d:\d\d\.\d\d\d "
+        assert out and all(re.match(stamp + r"(state|acquire|frame) ", l) for l in out), out
+        assert any(re.match(stamp + r"frame +#\d+ at [0-9.]+ s, 64x64 \(decimated by 1\)$", l) for l in out), out
+        assert any(re.match(stamp + r"acquire +done /.*/w.h5: 12 frames, 0 dropped", l) for l in out), out
+        assert any(re.match(stamp + r"state +acquiring", l) for l in out), out
 
 
 def test_usage_help_and_no_daemon():
@@ -161,12 +211,18 @@ def test_usage_help_and_no_daemon():
     assert r.returncode == 0 and "protocol run FILE" in r.stdout
     assert subprocess.run([FESLACTL, "teleport"], capture_output=True).returncode == 2
     assert subprocess.run([FESLACTL, "arm"], capture_output=True).returncode == 2
-    r = subprocess.run([FESLACTL, "--endpoint", "ipc:///tmp/nobody-here", "--timeout", "0.5", "status"],
-                       capture_output=True, text=True)
-    assert r.returncode == 3 and "no reply from feslad" in r.stderr, r
+    # no daemon: every command says so within about a second, not after the 30 s reply timeout
+    nobody = "ipc://%s/nobody-here" % tempfile.mkdtemp()
+    for cmd in (["status"], ["hello"], ["arm", "5"], ["watch"], ["plan", "--pattern", ARC]):
+        t0 = time.monotonic()
+        r = subprocess.run([FESLACTL, "--endpoint", nobody, "--events", nobody + "-events", *cmd],
+                           capture_output=True, text=True, timeout=60)
+        took = time.monotonic() - t0
+        assert r.returncode == 3 and "no feslad at " + nobody in r.stderr, (cmd, r)
+        assert took < 20, (cmd, took)  # far below the reply timeout; never a tight bound under load
 
 
 if __name__ == "__main__":
     run_tests([test_status_hello_config, test_move_arm_cut_abort, test_plan_svg_and_csv,
                test_fault_clear_and_errors, test_acquire_watch_and_protocols,
-               test_keygen_opens_a_curve_daemon, test_usage_help_and_no_daemon])
+               test_keygen_opens_a_curve_daemon, test_watch_prints_text, test_usage_help_and_no_daemon])

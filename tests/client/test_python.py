@@ -3,6 +3,8 @@ protocol: each dry-runs, and one runs to completion into a file that reads back.
 import glob
 import json
 import os
+import time
+import tempfile
 import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "integration"))
@@ -41,12 +43,14 @@ def test_client_methods_and_errors():
             assert got and got[-1]["cut_id"] == r["cut_id"], got
             assert c.abort()["aborted"] is False
             assert c.disarm()["armed"] is False
-        dead = fesla.Client("ipc:///tmp/nobody-at-all", timeout=0.3)
+        dead = fesla.Client("ipc://%s/nobody-at-all" % tempfile.mkdtemp())  # the 30 s reply timeout
+        t0 = time.monotonic()
         try:
             dead.status()
             raise AssertionError("no daemon, no error")
         except fesla.Error as e:
-            assert e.code == "timeout"
+            assert e.code == "connection" and "did not answer" in e.message, e
+        assert time.monotonic() - t0 < 20  # about the 1 s connect timeout, far from 30 s
         dead.close()
 
 

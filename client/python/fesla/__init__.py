@@ -25,7 +25,8 @@ DEFAULT_EVENTS = "ipc:///run/fesla/events"
 
 
 class Error(Exception):
-    """A command the daemon refused (or no reply: code "timeout")."""
+    """A command the daemon refused; or code "connection" (no daemon, or it refused this
+    client) or "timeout" (no reply in time)."""
 
     def __init__(self, code, message, field=None):
         super().__init__("%s: %s" % (code, message))
@@ -36,15 +37,25 @@ class Client:
     """A connection to feslad: commands on a DEALER socket, events on a SUB socket.
 
     curve: (client_public, client_secret, server_public) Z85 keys for [daemon] auth = curve.
+    timeout: how long a call waits for its reply; connect_timeout: how long it waits for a
+    connection first (no daemon, or one that refuses this client: Error "connection").
     """
 
-    def __init__(self, command=None, events=None, curve=None, timeout=30.0):
+    def __init__(self, command=None, events=None, curve=None, timeout=30.0, connect_timeout=1.0):
         self.command = command or os.environ.get("FESLA_ENDPOINT", DEFAULT_COMMAND)
         self.events_endpoint = events or os.environ.get("FESLA_EVENTS", DEFAULT_EVENTS)
         self.timeout = timeout
+        self.connect_timeout = connect_timeout
         self._ctx = zmq.Context()
         self._curve = curve
         self._sock = self._socket(zmq.DEALER)
+        # a request is queued only on a completed (and admitted) connection, so a missing
+        # daemon shows as a socket that never becomes writable
+        self._sock.setsockopt(zmq.IMMEDIATE, 1)
+        self._monitor = self._sock.get_monitor_socket(
+            zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL |
+            zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL)
+        self._refused = None
         self._sock.connect(self.command)
         self._sub = None
         self._id = 0
@@ -60,6 +71,29 @@ class Client:
     def close(self):
         self._ctx.destroy(linger=0)
 
+    def _wait_connected(self, cmd):
+        end = time.monotonic() + self.connect_timeout
+        poller = zmq.Poller()
+        poller.register(self._sock, zmq.POLLOUT)
+        poller.register(self._monitor, zmq.POLLIN)
+        while True:
+            left = end - time.monotonic()
+            ready = dict(poller.poll(max(0, int(left * 1000))))
+            if self._sock in ready:
+                return
+            while self._monitor.poll(0):
+                self._refused = int.from_bytes(self._monitor.recv_multipart()[0][:2], "little")
+            if left <= 0:
+                break
+        if self._refused == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+            why = "refused this client's CURVE key (not in its clients file)"
+        elif self._refused:
+            why = "refused the handshake (CURVE on one side only, or the wrong server key?)"
+        else:
+            why = ("did not answer: nothing accepted the connection within %.1f s; is feslad "
+                   "running, with these endpoints?" % self.connect_timeout)
+        raise Error("connection", "%s: feslad at %s %s" % (cmd, self.command, why))
+
     def __enter__(self):
         return self
 
@@ -70,6 +104,7 @@ class Client:
 
     def call(self, cmd, timeout=None, **args):
         """Any command: the result dict, or fesla.Error."""
+        self._wait_connected(cmd)
         self._id += 1
         rid = self._id
         self._sock.send_json({"id": rid, "cmd": cmd, "args": args})
