@@ -6,6 +6,7 @@
  *   feslad --make-safe [--config F] open the beam devices, make them safe, exit (ExecStopPost)
  *   feslad --list-drivers           one line per driver module
  *   feslad --describe NAME          a module's devices and their options
+ *   feslad --list-ports             serial ports, with their USB identities
  *   feslad --version | --help
  *
  * This file starts the threads (see feslad.h for who owns what), runs the control thread's
@@ -15,6 +16,7 @@
 
 #include "fesla-driver-util.h"
 #include "log.h"
+#include "serial.h"
 
 #include <errno.h>
 #include <getopt.h>
@@ -46,6 +48,7 @@ static int usage(FILE *f, int rc)
             "       feslad --make-safe [--config FILE] [--plugin-dir DIR]\n"
             "       feslad --list-drivers [--plugin-dir DIR]\n"
             "       feslad --describe NAME [--plugin-dir DIR]\n"
+            "       feslad --list-ports\n"
             "       feslad --version | --help\n"
             "\n"
             "  --config FILE     configuration (default /etc/fesla/feslad.conf)\n"
@@ -292,7 +295,7 @@ static void lock_memory(const struct daemon *d)
 int main(int argc, char **argv)
 {
     enum { O_CONFIG = 1, O_SIM, O_COMMAND, O_EVENTS, O_DATA, O_PLUGINS, O_CHECK, O_LIST,
-           O_DESCRIBE, O_VERSION, O_HELP, O_VERBOSE, O_SAFE };
+           O_DESCRIBE, O_VERSION, O_HELP, O_VERBOSE, O_SAFE, O_PORTS };
     static const struct option longopts[] = {
         {"config", required_argument, 0, O_CONFIG},     {"sim", no_argument, 0, O_SIM},
         {"command", required_argument, 0, O_COMMAND},   {"events", required_argument, 0, O_EVENTS},
@@ -300,7 +303,7 @@ int main(int argc, char **argv)
         {"check-config", required_argument, 0, O_CHECK}, {"list-drivers", no_argument, 0, O_LIST},
         {"describe", required_argument, 0, O_DESCRIBE}, {"version", no_argument, 0, O_VERSION},
         {"help", no_argument, 0, O_HELP},                {"verbose", no_argument, 0, O_VERBOSE},
-        {"make-safe", no_argument, 0, O_SAFE},
+        {"make-safe", no_argument, 0, O_SAFE},           {"list-ports", no_argument, 0, O_PORTS},
         {0, 0, 0, 0}};
     const char *config = NULL, *command = NULL, *events = NULL, *data = NULL, *plugins = NULL,
                *check = NULL, *show = NULL;
@@ -322,6 +325,7 @@ int main(int argc, char **argv)
         case 'v':
         case O_VERBOSE: verbose = 1; break;
         case O_SAFE: make_safe = 1; break;
+        case O_PORTS: return fesla_serial_list(stdout) < 0 ? 1 : 0;
         default: return usage(stderr, 2);
         }
     }

@@ -7,11 +7,21 @@
 #include "fesla-driver.h"
 
 #include <stddef.h>
+#include <stdio.h>
 
-/* Open path raw, 8N1, no flow control, non-blocking, at baud: the descriptor, or -1 with e set
- * (FESLA_E_LOST if the path does not exist, FESLA_E_INVALID if it is no tty or baud is not a
- * standard rate). desc names the port in messages. */
-int fesla_serial_open(const char *path, int baud, const char *desc, struct fesla_derr *e);
+/* Open a port raw, 8N1, no flow control, non-blocking, at baud: the descriptor (close() it), or
+ * -1 with e set (FESLA_E_LOST if no such port exists, FESLA_E_INVALID if it is no tty, baud is
+ * not a standard rate or a USB identity matches several ports). id is a device path or
+ * usb:VID:PID[:SERIAL]; desc names the port in messages. */
+int fesla_serial_open(const char *id, int baud, const char *desc, struct fesla_derr *e);
+
+/* The device path id names (a path is itself; usb:VID:PID[:SERIAL] is looked up). */
+int fesla_serial_resolve(const char *id, char *path, size_t n, const char *desc,
+                         struct fesla_derr *e);
+
+/* One line per serial port to out: path, transport, usb:VID:PID:SERIAL (or -), manufacturer
+ * and product (or the port's description), tab-separated. The number of ports, or -1. */
+int fesla_serial_list(FILE *out);
 
 /* Write all of buf to a port or socket within timeout_ms (FESLA_OK, FESLA_E_TIMEOUT,
  * FESLA_E_LOST, FESLA_E_IO); never raises SIGPIPE on a socket. */
