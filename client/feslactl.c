@@ -429,72 +429,226 @@ static void sample_surface(json_t *p, struct pts *s)
         }
 }
 
-static int write_svg(const char *file, json_t *plan)
+/* The drawing's colours: the scheme of fesla.draw (client/python/fesla/draw.py), so that every
+ * picture fesla makes means the same with the same colour (docs/view.md, "Pictures"). */
+#define C_SURFACE "#a8d5a2"
+#define C_PATH "#9a9a9a"
+#define C_PULSES "#d62728"
+#define C_KEEPOUT "#ff7f0e"
+
+/* The calibration's maps, as config.get gives them: R (sample -> stage) and M (image -> stage). */
+struct view_cal {
+    double R[9], M[4], um_per_pixel;
+    int have;
+};
+
+static void cal_from_json(json_t *c, struct view_cal *v)
 {
-    struct pts surf = {0}, path = {0}, pulses = {0};
-    sample_surface(json_object_get(plan, "pattern"), &surf);
+    static const double I3[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, I2[4] = {1, 0, 0, 1};
+    memcpy(v->R, I3, sizeof v->R);
+    memcpy(v->M, I2, sizeof v->M);
+    v->um_per_pixel = 1;
+    json_t *R = json_object_get(c, "R"), *M = json_object_get(c, "image_to_stage");
+    v->have = json_array_size(R) == 9 && json_array_size(M) == 4;
+    for (int k = 0; v->have && k < 9; k++)
+        v->R[k] = json_number_value(json_array_get(R, k));
+    for (int k = 0; v->have && k < 4; k++)
+        v->M[k] = json_number_value(json_array_get(M, k));
+    if (v->have)
+        v->um_per_pixel = json_number_value(json_object_get(c, "um_per_pixel"));
+}
+
+/* Where a sample point appears in the image relative to the anchor's pixel, in um along the
+ * image axes (u right, v down): M^T (R p)_xy, the inverse of daemon/calibration.c's map. */
+static void to_image(const struct view_cal *c, const double p[3], double out[2])
+{
+    double q[2];
+    for (int i = 0; i < 2; i++)
+        q[i] = c->R[3 * i] * p[0] + c->R[3 * i + 1] * p[1] + c->R[3 * i + 2] * p[2];
+    out[0] = c->M[0] * q[0] + c->M[2] * q[1];
+    out[1] = c->M[1] * q[0] + c->M[3] * q[1];
+}
+
+/* A panel's 2-D coordinates of a point: view 0 the camera (v down), 1 side x-z, 2 end y-z (z up). */
+static void project(const struct view_cal *c, int view, const double p[3], double out[2])
+{
+    if (view == 0) {
+        to_image(c, p, out);
+        return;
+    }
+    out[0] = p[view == 1 ? 0 : 1];
+    out[1] = -p[2];
+}
+
+static double nice_length(double span)
+{
+    double target = span / 5, e = pow(10, floor(log10(target))), best = e;
+    const double m[4] = {1, 2, 5, 10};
+    for (int i = 0; i < 4; i++)
+        if (fabs(m[i] * e - target) < fabs(best - target))
+            best = m[i] * e;
+    return best;
+}
+
+static void svg_legend(FILE *f, double x, double y, size_t pulses, int keepouts)
+{
+    fprintf(f, "<rect x=\"%g\" y=\"%g\" width=\"8\" height=\"8\" fill=\"" C_SURFACE "\"/>"
+               "<text x=\"%g\" y=\"%g\" font-size=\"12\">surface to cut</text>\n", x + 4, y - 8, x + 21, y);
+    x += 125;
+    fprintf(f, "<line x1=\"%g\" y1=\"%g\" x2=\"%g\" y2=\"%g\" stroke=\"" C_PATH "\" stroke-width=\"2\"/>"
+               "<text x=\"%g\" y=\"%g\" font-size=\"12\">planned path</text>\n", x, y - 4, x + 16, y - 4, x + 21, y);
+    x += 115;
+    fprintf(f, "<rect x=\"%g\" y=\"%g\" width=\"8\" height=\"8\" fill=\"" C_PULSES "\"/>"
+               "<text x=\"%g\" y=\"%g\" font-size=\"12\">predicted pulses (%zu)</text>\n", x + 4, y - 8, x + 21, y, pulses);
+    x += 175;
+    fprintf(f, "<path d=\"M%g %gl8 8m0 -8l-8 8\" stroke=\"black\" stroke-width=\"1.5\"/>"
+               "<text x=\"%g\" y=\"%g\" font-size=\"12\">anchor</text>\n", x + 4, y - 8, x + 21, y);
+    if (keepouts)
+        fprintf(f, "<rect x=\"%g\" y=\"%g\" width=\"10\" height=\"10\" fill=\"none\" stroke=\"" C_KEEPOUT
+                   "\" stroke-dasharray=\"2 2\"/><text x=\"%g\" y=\"%g\" font-size=\"12\">keep-out</text>\n",
+                x + 83, y - 9, x + 100, y);
+}
+
+static void svg_arrow(FILE *f, double x, double y, double dx, double dy, const char *label)
+{
+    double n = hypot(dx, dy) > 0 ? hypot(dx, dy) : 1, ux = dx / n, uy = dy / n;
+    fprintf(f, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#444\" stroke-width=\"1.2\"/>"
+               "<text x=\"%.1f\" y=\"%.1f\" font-size=\"11\" fill=\"#444\" text-anchor=\"middle\">%s</text>\n",
+            x, y, x + dx, y + dy, x + dx + 9 * ux, y + dy + 9 * uy + 4, label);
+}
+
+struct drawing {
+    struct pts surf, path, pulses, keep; /* keep: keep-out centres, radius in keep_r */
+    double keep_r[64];
+    struct view_cal cal;
+};
+
+static void collect_keep_outs(json_t *p, struct drawing *g)
+{
+    size_t i;
+    json_t *k, *part;
+    json_array_foreach(json_object_get(p, "keep_out"), i, k) if (g->keep.n < 64)
+    {
+        double c[3];
+        vec(json_object_get(k, "center"), c, 0, 0, 0);
+        g->keep_r[g->keep.n] = json_number_value(json_object_get(k, "radius"));
+        add(&g->keep, c[0], c[1], c[2]);
+    }
+    json_array_foreach(json_object_get(p, "parts"), i, part) collect_keep_outs(part, g);
+}
+
+/* One panel: a frame, its title, the layers, the keep-outs, the anchor, a scale bar. */
+static void svg_panel(FILE *f, const struct drawing *g, int view, double ox, double oy, double P,
+                      double k, const double mid[2], double scale_um)
+{
+    static const char *title[3] = {"camera view (as imaged: u right, v down)",
+                                   "sample frame, side: x right, z up", "sample frame, end: y right, z up"};
+    fprintf(f, "<rect x=\"%g\" y=\"%g\" width=\"%g\" height=\"%g\" fill=\"#fbfbfb\" stroke=\"#ccc\"/>\n"
+               "<text x=\"%g\" y=\"%g\" font-size=\"12\">%s</text>\n", ox, oy, P, P, ox, oy - 8, title[view]);
+    double q[2];
+#define PX(pt) (project(&g->cal, view, (pt), q), ox + P / 2 + (q[0] - mid[0]) * k)
+#define PY() (oy + P / 2 + (q[1] - mid[1]) * k)
+    for (size_t i = 0; i < g->surf.n; i++) {
+        double x = PX(g->surf.p[i]);
+        fprintf(f, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"1\" fill=\"" C_SURFACE "\"/>\n", x, PY());
+    }
+    fprintf(f, "<polyline fill=\"none\" stroke=\"" C_PATH "\" stroke-width=\"0.8\" points=\"");
+    for (size_t i = 0; i < g->path.n; i++) {
+        double x = PX(g->path.p[i]);
+        fprintf(f, "%.1f,%.1f ", x, PY());
+    }
+    fprintf(f, "\"/>\n");
+    for (size_t i = 0; i < g->pulses.n; i++) {
+        double x = PX(g->pulses.p[i]);
+        fprintf(f, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"0.9\" fill=\"" C_PULSES "\"/>\n", x, PY());
+    }
+    for (size_t i = 0; i < g->keep.n; i++) {
+        double x = PX(g->keep.p[i]);
+        fprintf(f, "<ellipse cx=\"%.1f\" cy=\"%.1f\" rx=\"%.1f\" ry=\"%.1f\" fill=\"none\" stroke=\"" C_KEEPOUT
+                   "\" stroke-dasharray=\"3 2\"/>\n", x, PY(), g->keep_r[i] * k, g->keep_r[i] * k);
+    }
+    const double o[3] = {0, 0, 0};
+    double ax = PX(o);
+    fprintf(f, "<path d=\"M%.1f %.1fl8 8m0 -8l-8 8\" stroke=\"black\" stroke-width=\"1.5\"/>\n", ax - 4, PY() - 4);
+#undef PX
+#undef PY
+    double bx = ox + 12, by = oy + P - 12;
+    fprintf(f, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#222\" stroke-width=\"3\"/>"
+               "<text x=\"%.1f\" y=\"%.1f\" font-size=\"11\" text-anchor=\"middle\">%g µm</text>\n",
+            bx, by, bx + scale_um * k, by, bx + scale_um * k / 2, by - 5, scale_um);
+    if (view == 0) { /* where the sample's axes point in the image */
+        const double ex[3] = {1, 0, 0}, ey[3] = {0, 1, 0};
+        double dx[2], dy[2];
+        to_image(&g->cal, ex, dx);
+        to_image(&g->cal, ey, dy);
+        svg_arrow(f, ox + P - 40, oy + P - 40, 22 * dx[0], 22 * dx[1], "x");
+        svg_arrow(f, ox + P - 40, oy + P - 40, 22 * dy[0], 22 * dy[1], "y");
+        if (g->cal.have)
+            fprintf(f, "<text x=\"%g\" y=\"%g\" font-size=\"10\" fill=\"#666\">1 px = %.3g µm</text>\n",
+                    ox + P - 92, oy + 14, g->cal.um_per_pixel);
+    }
+}
+
+/* plan --svg: the surface, the planned path and the predicted pulses, as the camera shows them
+ * (through the daemon's calibration) and from two sides of the sample frame, at one scale, with
+ * a legend and scale bars: the layout of fesla.draw.plan_svg. */
+static int write_svg(const char *file, json_t *plan, json_t *calibration)
+{
+    struct drawing g = {0};
+    cal_from_json(calibration, &g.cal);
+    sample_surface(json_object_get(plan, "pattern"), &g.surf);
+    collect_keep_outs(json_object_get(plan, "pattern"), &g);
     size_t i;
     json_t *q;
-    json_t *gate = json_array();
     json_array_foreach(json_object_get(plan, "path"), i, q)
-    {
-        add(&path, json_number_value(json_array_get(q, 0)), json_number_value(json_array_get(q, 1)),
+        add(&g.path, json_number_value(json_array_get(q, 0)), json_number_value(json_array_get(q, 1)),
             json_number_value(json_array_get(q, 2)));
-        json_array_append_new(gate, json_boolean(json_is_true(json_array_get(q, 3))));
-    }
     json_array_foreach(json_object_get(plan, "pulse_positions"), i, q)
-        add(&pulses, json_number_value(json_array_get(q, 0)), json_number_value(json_array_get(q, 1)),
+        add(&g.pulses, json_number_value(json_array_get(q, 0)), json_number_value(json_array_get(q, 1)),
             json_number_value(json_array_get(q, 2)));
-    double lo[3] = {1e30, 1e30, 1e30}, hi[3] = {-1e30, -1e30, -1e30};
-    struct pts *all[3] = {&surf, &path, &pulses};
-    for (int a = 0; a < 3; a++)
-        for (size_t k = 0; k < all[a]->n; k++)
-            for (int d = 0; d < 3; d++)
-                lo[d] = fmin(lo[d], all[a]->p[k][d]), hi[d] = fmax(hi[d], all[a]->p[k][d]);
-    double span = 1e-6;
-    for (int d = 0; d < 3; d++)
-        span = fmax(span, hi[d] - lo[d]);
+    /* each panel's extent; one scale for all of them */
+    double lo[3][2], hi[3][2], ext = 1e-3;
+    struct pts *all[3] = {&g.surf, &g.path, &g.pulses};
+    for (int v = 0; v < 3; v++) {
+        lo[v][0] = lo[v][1] = 0, hi[v][0] = hi[v][1] = 0; /* the anchor is always in view */
+        for (int a = 0; a < 3; a++)
+            for (size_t k = 0; k < all[a]->n; k++) {
+                double p2[2];
+                project(&g.cal, v, all[a]->p[k], p2);
+                for (int d = 0; d < 2; d++)
+                    lo[v][d] = fmin(lo[v][d], p2[d]), hi[v][d] = fmax(hi[v][d], p2[d]);
+            }
+        ext = fmax(ext, fmax(hi[v][0] - lo[v][0], hi[v][1] - lo[v][1]));
+    }
+    ext *= 1.15;
     FILE *f = fopen(file, "w");
     if (!f) {
         fprintf(stderr, "feslactl plan: --svg %s: %s\n", file, strerror(errno));
-        json_decref(gate);
+        free(g.surf.p), free(g.path.p), free(g.pulses.p), free(g.keep.p);
         return 1;
     }
-    const int P = 300, M = 30;
-    fprintf(f, "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%d\" height=\"%d\" "
-               "viewBox=\"0 0 %d %d\" font-family=\"sans-serif\" font-size=\"12\">\n",
-            3 * (P + M) + M, P + 3 * M, 3 * (P + M) + M, P + 3 * M);
-    fprintf(f, "<rect width=\"100%%\" height=\"100%%\" fill=\"white\"/>\n");
-    static const int view[3][2] = {{0, 1}, {0, 2}, {1, 2}};
-    static const char *name[3] = {"x-y (top)", "x-z (front)", "y-z (side)"};
-    static const char *lab = "xyz";
+    const double P = 300, M = 40, top = 64, W = 3 * P + 4 * M, H = top + P + 76;
+    json_t *pred = json_object_get(plan, "predicted");
+    fprintf(f, "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%g\" height=\"%g\" viewBox=\"0 0 %g %g\" "
+               "font-family=\"sans-serif\">\n<rect width=\"100%%\" height=\"100%%\" fill=\"white\"/>\n", W, H, W, H);
+    fprintf(f, "<text x=\"%g\" y=\"22\" font-size=\"15\">%s: %zu pulses, %.1f ms, predicted p99 %.3f µm, "
+               "coverage %.2f %%</text>\n", M, json_string_value(json_object_get(json_object_get(plan, "pattern"), "type")),
+            g.pulses.n, 1e3 * num(plan, "duration_s"), num(pred, "err_p99_um"), 100 * num(pred, "coverage"));
+    json_t *an = json_object_get(plan, "anchor");
+    fprintf(f, "<text x=\"%g\" y=\"42\" font-size=\"12\" fill=\"#555\">anchor at stage %.2f, %.2f, %.2f µm%s</text>\n",
+            M, json_number_value(json_array_get(an, 0)), json_number_value(json_array_get(an, 1)),
+            json_number_value(json_array_get(an, 2)),
+            g.cal.have ? "; camera view through the daemon's calibration" : "");
     for (int v = 0; v < 3; v++) {
-        int a = view[v][0], b = view[v][1];
-        double ox = M + v * (P + M), oy = 2 * M;
-#define X(pt) (ox + ((pt)[a] - lo[a] + (span - (hi[a] - lo[a])) / 2) / span * P)
-#define Y(pt) (oy + P - ((pt)[b] - lo[b] + (span - (hi[b] - lo[b])) / 2) / span * P)
-        fprintf(f, "<text x=\"%g\" y=\"%d\">%s (%c right, %c up; %.2g um across)</text>\n", ox, M,
-                name[v], lab[a], lab[b], span);
-        fprintf(f, "<rect x=\"%g\" y=\"%g\" width=\"%d\" height=\"%d\" fill=\"none\" stroke=\"#ccc\"/>\n",
-                ox, oy, P, P);
-        for (size_t k = 0; k < surf.n; k++)
-            fprintf(f, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"0.8\" fill=\"#9cc3e6\"/>\n", X(surf.p[k]), Y(surf.p[k]));
-        fprintf(f, "<polyline fill=\"none\" stroke=\"#888\" stroke-width=\"0.6\" points=\"");
-        for (size_t k = 0; k < path.n; k++)
-            fprintf(f, "%.1f,%.1f ", X(path.p[k]), Y(path.p[k]));
-        fprintf(f, "\"/>\n");
-        for (size_t k = 0; k < pulses.n; k++)
-            fprintf(f, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"0.9\" fill=\"#d62728\"/>\n", X(pulses.p[k]), Y(pulses.p[k]));
-#undef X
-#undef Y
+        double mid[2] = {(lo[v][0] + hi[v][0]) / 2, (lo[v][1] + hi[v][1]) / 2};
+        svg_panel(f, &g, v, M + v * (P + M), top, P, P / ext, mid, nice_length(ext));
     }
-    fprintf(f, "<text x=\"%d\" y=\"%d\">surface (blue), planned path (grey), predicted pulses (red): "
-               "%zu pulses, %.1f ms</text>\n</svg>\n",
-            M, P + 3 * M - 8, pulses.n, 1e3 * json_number_value(json_object_get(plan, "duration_s")));
+    svg_legend(f, M, top + P + 36, g.pulses.n, g.keep.n > 0);
+    fprintf(f, "<text x=\"%g\" y=\"%g\" font-size=\"11\" fill=\"#666\">x: anterior to posterior, y: transverse, "
+               "z: optical axis; all lengths in µm</text>\n</svg>\n", M, top + P + 62);
     int bad = ferror(f);
     fclose(f);
-    free(surf.p), free(path.p), free(pulses.p);
-    json_decref(gate);
+    free(g.surf.p), free(g.path.p), free(g.pulses.p), free(g.keep.p);
     return bad ? 1 : 0;
 }
 
@@ -591,7 +745,14 @@ static int cmd_plan(int argc, char **argv)
         else if (a.kind == FESLA_ANCHOR_PIXEL)
             json_object_set_new(args, "anchor", json_pack("{s[ff]}", "pixel", a.v[0], a.v[1]));
         res = fesla_call(C, "plan", args, &e);
-        if (res && svg && write_svg(svg, res)) {
+        json_t *conf = res && svg ? fesla_config_get(C, &e) : NULL;
+        int bad = res && svg && (!conf || write_svg(svg, res, json_object_get(conf, "calibration")));
+        json_decref(conf);
+        if (bad && !conf) {
+            json_decref(res);
+            return failed(&e);
+        }
+        if (bad) {
             json_decref(res);
             return 1;
         }

@@ -81,6 +81,17 @@ def test_move_arm_cut_abort():
         assert ctl(d, "disarm").stdout == "was not armed\n"
 
 
+def camera_side(root):
+    """How many predicted pulses the camera panel (the first, x 40-340) draws above and below
+    the anchor's cross."""
+    cross = next(e for e in root.iter() if e.tag.endswith("path") and e.get("d", "").startswith("M"))
+    x0, y0 = (float(v) for v in cross.get("d")[1:].split("l")[0].split())
+    assert 40 <= x0 <= 340, x0
+    ys = [float(c.get("cy")) for c in root.iter() if c.tag.endswith("circle")
+          and c.get("fill") == "#d62728" and 40 <= float(c.get("cx")) <= 340]
+    return sum(y < y0 + 4 for y in ys), sum(y > y0 + 4 for y in ys)
+
+
 def test_plan_svg_and_csv():
     with Daemon() as d:
         out = tempfile.mkdtemp()
@@ -92,6 +103,23 @@ def test_plan_svg_and_csv():
         red = [c for c in circles if c.get("fill") == "#d62728"]
         assert len(red) == 3 * 916, len(red)  # every predicted pulse, in each of three views
         assert any(e.tag.endswith("polyline") for e in root.iter())
+        texts = [e.text or "" for e in root.iter() if e.tag.endswith("text")]
+        for label in ("surface to cut", "planned path", "predicted pulses (916)", "anchor"):
+            assert label in texts, (label, texts)
+        assert sum(bool(re.fullmatch(r"[0-9.]+ µm", t)) for t in texts) == 3, texts  # a scale bar per panel
+        assert any(t.startswith("camera view") for t in texts), texts
+        above, below = camera_side(root)
+        # arc_front_Tm lies at sample -y; with the default calibration +y is image-down, so the
+        # camera view shows the arc above the anchor, as the camera does
+        assert above == 916 and below == 0, (above, below)
+    # the same plan through a calibration whose image is flipped in v: now it is below
+    conf = ("[calibration]\nimage_flip = y\n" +
+            "".join("[%s]\ndriver = sim\nworld = v\n" % k for k in ("stage", "shutter", "gate", "camera")))
+    with Daemon(conf) as d:
+        r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--svg", svg)
+        assert r.returncode == 0, r
+        assert camera_side(ET.parse(svg).getroot()) == (0, 916)
+    with Daemon() as d:
         r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--csv", "-")
         rows = r.stdout.splitlines()
         assert rows[0] == "t_s,x_um,y_um,z_um,gate,shutter", rows[:2]

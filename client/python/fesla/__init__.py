@@ -18,7 +18,7 @@ import time
 
 import zmq
 
-__all__ = ["Client", "Error", "read_run", "DEFAULT_COMMAND", "DEFAULT_EVENTS"]
+__all__ = ["Client", "Error", "read_run", "DEFAULT_COMMAND", "DEFAULT_EVENTS", "draw"]
 
 DEFAULT_COMMAND = "ipc:///run/fesla/command"
 DEFAULT_EVENTS = "ipc:///run/fesla/events"
@@ -218,7 +218,8 @@ def read_run(path):
                   for e in f["events"][:]]
         return {"format": "hdf5", "file": f, "images": f["images"], "frames": frames, "cuts": cuts,
                 "traces": traces, "events": events,
-                "config": json.loads(f.attrs["config"]), "calibration": json.loads(f.attrs["calibration"])}
+                "config": json.loads(f.attrs["config"]), "calibration": json.loads(f.attrs["calibration"]),
+                "acquisition": json.loads(f.attrs["acquisition"]) if "acquisition" in f.attrs else None}
     import numpy as np
     import tifffile
     side = path[:-len(".ome.tif")] + ".events.jsonl" if path.endswith(".ome.tif") else path + ".events.jsonl"
@@ -233,4 +234,6 @@ def read_run(path):
     return {"format": "ome-tiff", "images": tifffile.imread(path), "frames": frames,
             "cuts": [r for r in records if r["type"] == "cut"], "traces": traces,
             "events": [r for r in records if r["type"] == "event"],
-            "config": run.get("config"), "calibration": run.get("calibration")}
+            "config": run.get("config"), "calibration": run.get("calibration"),
+            "acquisition": {k: run[k] for k in ("pixel_um", "exposure_s", "interval_s", "em_gain",
+                                                 "binning", "roi") if k in run}}
