@@ -54,6 +54,33 @@ def test_client_methods_and_errors():
         dead.close()
 
 
+def test_draw_maps_pixels_as_the_daemon_does():
+    """fesla.draw inverts the daemon's pixel -> stage map: the anchor the daemon makes of a
+    clicked pixel maps back to that pixel, and a sample offset lands where the calibration puts
+    it, under a calibration with every term non-trivial."""
+    import numpy as np
+    from fesla import draw
+    conf = ("[calibration]\num_per_pixel = 0.31\nfocus_pixel = 250.5, 261.25\nembryo_angle_deg = 23\n"
+            "image_angle_deg = -37\nimage_flip = x\naxis_signs = 1, -1, 1\n" +
+            "".join("[%s]\ndriver = sim\nworld = m\n" % k for k in ("stage", "shutter", "gate", "camera")))
+    with Daemon(conf) as d, fesla.Client(d.command, d.events) as c:
+        c.move(x=97, y=104, z=100)
+        cal = c.config()["calibration"]
+        stage = [c.status()["stage_target"][k] for k in "xyz"]
+        rng = np.random.default_rng(5)
+        for u, v in rng.uniform(40, 470, size=(6, 2)):
+            p = c.plan(pattern("arc_front_Tm"), anchor={"pixel": [u, v]})
+            back = draw.sample_to_pixel(cal, p["anchor"], stage, [[0, 0, 0]])[0]
+            assert abs(back[0] - u) < 1e-6 and abs(back[1] - v) < 1e-6, (u, v, back)
+        # a point 1 um along sample x, seen from the anchor's pixel: the image offset is M^T R x
+        off = draw.image_offsets_um(cal, [[1, 0, 0]])[0]
+        R = np.array(cal["R"]).reshape(3, 3)
+        M = np.array(cal["image_to_stage"]).reshape(2, 2)
+        assert np.allclose(M @ off, (R @ [1, 0, 0])[:2]), off
+        svg = draw.plan_svg(pattern("arc_front_Tm"), pulses=np.zeros((3, 3)), cal=cal, title="t")
+        assert svg.count('fill="#d62728"') == 3 * 3 + 1  # 3 pulses x 3 views, and the legend's swatch
+
+
 def test_every_protocol_dry_runs():
     assert len(PROTOCOLS) >= 6, PROTOCOLS
     with Daemon() as d:
@@ -87,4 +114,4 @@ def test_a_protocol_runs_into_a_valid_file():
 
 
 if __name__ == "__main__":
-    run_tests([test_client_methods_and_errors, test_every_protocol_dry_runs, test_a_protocol_runs_into_a_valid_file])
+    run_tests([test_draw_maps_pixels_as_the_daemon_does, test_client_methods_and_errors, test_every_protocol_dry_runs, test_a_protocol_runs_into_a_valid_file])
