@@ -12,6 +12,9 @@ patterns_src = files(
   'coverage.c',
   'placement.c',
   'evaluate.c',
+  'excite.c',
+  'identify.c',
+  'idmodel.c',
 )
 patterns_inc = include_directories('.')
 patterns_lib = static_library('fesla-patterns', patterns_src,

@@ -10,3 +10,6 @@ bench_storage = executable('storage', 'storage.c', '../../daemon/store_hdf5.c',
   dependencies: [dependency('hdf5', language: 'c'), dependency('libtiff-4'), dependency('zlib')])
 bench_latency = executable('latency', 'latency.c',
   dependencies: [dependency('libzmq'), jansson, dependency('threads')])
+# stage identification: which excitation identifies best, through the sim driver's ABI
+bench_identify_excite = executable('identify-excite', 'identify-excite.c',
+  include_directories: devtest_inc, dependencies: [loader_dep, patterns_dep, libm])

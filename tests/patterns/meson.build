@@ -20,3 +20,6 @@ foreach p : ['arc_above_Tp', 'arc_front_Tm', 'cup_open_posterior', 'cup_open_tra
 endforeach
 test('judge-orientations', python, args: [judge_test, '--orientations'],
   suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 600)
+# stage identification (patterns/fesla-identify.h): fits on stages the fit has never seen
+test('identify', executable('test-identify', 'test-identify.c', dependencies: [patterns_dep, cmocka]),
+  suite: 'patterns', env: test_env, timeout: 300)
