@@ -209,3 +209,46 @@ int fesla_excite_make(const fesla_excite_options *o, const fesla_axis_dyn *prior
     free(y);
     return 0;
 }
+
+void fesla_identify_options_default(fesla_identify_options *o)
+{
+    fesla_excite_options_default(&o->excite);
+    o->validation = o->excite;
+    o->validation.duration_s = 0.4;
+    o->validation.seed = 2;
+    o->second_mode = 1;
+}
+
+size_t fesla_identify_wave_length(const fesla_identify_options *o)
+{
+    return fesla_excite_length(&o->excite) + fesla_excite_length(&o->validation);
+}
+
+/* The prior's axis k as the excitation scales for it. */
+static fesla_axis_dyn prior_axis(const fesla_model *m, int k)
+{
+    const fesla_axis_model *a = &m->axis[k];
+    return (fesla_axis_dyn){a->f_hz, a->zeta, a->gain, a->delay_s, 0, 0, 0};
+}
+
+int fesla_identify_wave(const fesla_identify_options *o, const fesla_model *prior, int k,
+                        const double centre[3], double (*pos)[3], fesla_error *err)
+{
+    size_t nf = fesla_excite_length(&o->excite), n = fesla_identify_wave_length(o);
+    double *u = malloc(n * sizeof *u);
+    if (!u) {
+        fesla__error(err, "identify", "", "out of memory");
+        return -1;
+    }
+    fesla_axis_dyn d = prior_axis(prior, k);
+    if (fesla_excite_make(&o->excite, &d, u, err) || fesla_excite_make(&o->validation, &d, u + nf, err)) {
+        free(u);
+        return -1;
+    }
+    for (size_t i = 0; i < n; i++) {
+        v3_copy(pos[i], centre);
+        pos[i][k] += u[i];
+    }
+    free(u);
+    return 0;
+}

@@ -105,6 +105,28 @@ int fesla_fit_axis(const double *cmd, const double *act, size_t n, const fesla_f
 void fesla_fit_residual(const fesla_axis_dyn *d, double rate_hz, const double *cmd,
                         const double *act, size_t n, size_t from, double *rms_um, double *max_um);
 
+/* ---- one identification: a wave per axis ------------------------------------------------ */
+
+/* Per axis, one wave: the excitation, then (after its rest) a different validation signal;
+ * the other axes hold still. The fit sees the first part, the validation the second. */
+typedef struct fesla_identify_options {
+    fesla_excite_options excite;      /* default: chirp, 0.8 s + 50 ms rest */
+    fesla_excite_options validation;  /* default: the same kind, another seed, 0.4 s + 50 ms */
+    int second_mode;                  /* default 1: docs/identify.md says why */
+} fesla_identify_options;
+
+void fesla_identify_options_default(fesla_identify_options *o);
+size_t fesla_identify_wave_length(const fesla_identify_options *o);
+/* The wave for axis k of a stage resting at centre (stage frame, um), scaled for the prior's
+ * axis k: fesla_identify_wave_length(o) samples into pos. 0, or -1 with err. */
+int fesla_identify_wave(const fesla_identify_options *o, const fesla_model *prior, int k,
+                        const double centre[3], double (*pos)[3], fesla_error *err);
+/* Fit axis k from that wave's record (the recorder's command and position, n samples) and
+ * the validation rms of the fitted model on the wave's second part. 0, or -1 with err. */
+int fesla_identify_fit(const fesla_identify_options *o, const fesla_model *prior, int k,
+                       const double (*cmd)[3], const double (*act)[3], size_t n,
+                       fesla_axis_fit *fit, double *validation_rms_um, fesla_error *err);
+
 /* ---- from fits to a model ---------------------------------------------------------------- */
 
 /* How the identified box is made from a fit: estimate +- (k_sd standard deviations + margin),

@@ -452,3 +452,37 @@ out:
         free(L.J[j]);
     return rc;
 }
+
+int fesla_identify_fit(const fesla_identify_options *o, const fesla_model *prior, int k,
+                       const double (*cmd)[3], const double (*act)[3], size_t n,
+                       fesla_axis_fit *fit, double *validation_rms_um, fesla_error *err)
+{
+    size_t nf = fesla_excite_length(&o->excite);
+    char v[48];
+    if (n != fesla_identify_wave_length(o)) {
+        snprintf(v, sizeof v, "%zu samples", n);
+        fesla__error(err, "trace", v, "is not the identification wave's length");
+        return -1;
+    }
+    double *c = malloc(n * sizeof *c), *a = malloc(n * sizeof *a);
+    if (!c || !a) {
+        free(c), free(a);
+        fesla__error(err, "identify", "", "out of memory");
+        return -1;
+    }
+    for (size_t i = 0; i < n; i++)
+        c[i] = cmd[i][k], a[i] = act[i][k];
+    fesla_fit_options fo;
+    fesla_fit_options_default(&fo);
+    fo.rate_hz = o->excite.rate_hz;
+    const fesla_axis_model *am = &prior->axis[k];
+    fo.guess = (fesla_axis_dyn){am->f_hz, am->zeta, am->gain, am->delay_s, 0, 0, 0};
+    fo.second_mode = o->second_mode;
+    int rc = fesla_fit_axis(c, a, nf, &fo, fit, err);
+    if (!rc) {
+        double mx;
+        fesla_fit_residual(&fit->d, fo.rate_hz, c, a, n, nf, validation_rms_um, &mx);
+    }
+    free(c), free(a);
+    return rc;
+}

@@ -3,12 +3,15 @@
  * It speaks what the pi-gcs driver speaks, with the controller's rules: commands end in LF, no
  * acknowledgement (ERR? reads and clears the error), multi-line replies end every line but the
  * last with space+LF, an unknown query gets no reply at all, single-byte commands #5 #7 #9 #24.
- * Behind it the three axes follow the reference stage model at 20 kHz in simulated real time
- * (advanced whenever a byte arrives); waves run from the generators' tables one point per servo
- * cycle, drive the trigger output on their TWS points, and feed the data recorder.
+ * Behind it the three axes are a true stage (drivers/sim/truth.c, the sim stage's physics:
+ * its own frequency, damping, gain, fractional delay, second resonance and coupling, with
+ * sensor noise on what the controller reports) at 20 kHz in simulated real time (advanced
+ * whenever a byte arrives); waves run from the generators' tables one point per servo cycle,
+ * drive the trigger output on their TWS points, and feed the data recorder.
  *
  *   gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] [--hang-after N [--hang-count M]]
  *           [--error-on CMD=CODE] [--close-after S] [--after CMD] [--noise SEED P]
+ *           [--stage KEY=VALUE[,KEY=VALUE...]]
  *
  * --pty prints "PTY /dev/pts/N", --tcp prints "TCP PORT" (0 picks one), then it serves until
  * killed. Faults: every reply after the N-th is garbled; no reply at all after the N-th command
@@ -19,10 +22,13 @@
  * bytes, cut short, doubled), reproducibly from SEED. --log writes one line per finished wave:
  * samples, gated samples (output 1, the picker), the pulses the picker would have passed
  * (16 kHz from the start, 5 us gate delay), stopped or not, and the samples outputs 2 and 3
- * were high (e.g. a shutter's gate input).
+ * were high (e.g. a shutter's gate input). --stage sets the true stage with the sim stage's
+ * keys (preset, f_x_hz, zeta_x, gain_x, delay_x_us, ..., mode2_*, coupling_xy; noise_um,
+ * default 0.001): by default the same `offset` stage as `feslad --sim` (docs/drivers.md).
  */
 #include "emu.h"
-#include "fesla-patterns.h"
+#include "fesla-driver-util.h"
+#include "truth.h"
 
 #include <errno.h>
 #include <stdarg.h>
@@ -43,8 +49,9 @@
 #define TABLE_MAX 262144
 #define REC_MAX 262144
 
-static fesla_dynamics dyn;
-static double state[3][2], target[3], uprev[3];
+static struct sim_phys phys;
+static double target[3], noise_um = 0.001;
+static uint64_t rng = 0x5eed;
 static int servo[3] = {0, 0, 0};
 static int error_code;
 static int64_t t0_ns, tick;              /* ticks computed so far */
@@ -100,13 +107,26 @@ static void log_wave(void)
     fflush(logf_);
 }
 
+/* What the sensor reports: the true position plus its noise. */
+static double sensed(int k)
+{
+    double p[3];
+    sim_phys_position(&phys, p);
+    if (noise_um <= 0)
+        return p[k];
+    uint64_t z = (rng += 0x9e3779b97f4a7c15ull), z2 = (rng += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull, z2 = (z2 ^ (z2 >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull, z2 = (z2 ^ (z2 >> 27)) * 0x94d049bb133111ebull;
+    double u1 = (((z ^ (z >> 31)) >> 11) + 0.5) / 9007199254740992.0;
+    double u2 = ((z2 ^ (z2 >> 31)) >> 11) / 9007199254740992.0;
+    return p[k] + noise_um * sqrt(-2 * log(u1)) * cos(2 * M_PI * u2);
+}
+
 /* Advance the physics to now: one servo cycle at a time. */
 static void advance(void)
 {
     int64_t want = (now_ns() - t0_ns) * (int64_t)RATE / 1000000000;
     for (; tick < want; tick++) {
-        double u[3];
-        memcpy(u, uprev, sizeof u);
         if (running) {
             size_t i = (size_t)(tick - wave_start);
             if (i >= wave_len) {
@@ -115,18 +135,19 @@ static void advance(void)
                 log_wave();
                 for (int k = 0; k < 3; k++)
                     target[k] = table[gen_table[k + 1]][wave_len - 1];
+                sim_phys_gain(&phys, target, 0);
             } else {
                 for (int k = 0; k < 3; k++)
                     target[k] = table[gen_table[k + 1]][i];
                 if (i % (size_t)rtr == 0 && nrec < REC_MAX) {
                     for (int k = 0; k < 3; k++)
-                        rec[nrec][k] = state[k][0];
+                        rec[nrec][k] = sensed(k); /* at the start of the cycle */
                     nrec++;
                 }
             }
         }
-        fesla_dynamics_step(&dyn, state, u); /* one sample of delay: last cycle's command */
-        memcpy(uprev, target, sizeof uprev);
+        sim_phys_input(&phys, target); /* the truth's own delay: 50 us is one cycle */
+        sim_phys_step(&phys);
     }
 }
 
@@ -172,9 +193,21 @@ static void per_axis(char **tok, int n, double (*value)(int k))
     end_lines();
 }
 
-static double v_pos(int k) { return state[k][0]; }
+static double true_pos(int k)
+{
+    double p[3];
+    sim_phys_position(&phys, p);
+    return p[k];
+}
+static double true_vel(int k)
+{
+    double v[3];
+    sim_phys_velocity(&phys, v);
+    return v[k];
+}
+static double v_pos(int k) { return sensed(k); }
 static double v_target(int k) { return target[k]; }
-static double v_ont(int k) { return fabs(target[k] - state[k][0]) < 0.02; }
+static double v_ont(int k) { return fabs(target[k] - true_pos(k)) < 0.02; }
 static double v_one(int k) { (void)k; return 1; }
 static double v_min(int k) { (void)k; return 0; }
 static double v_max(int k) { (void)k; return 200; }
@@ -193,7 +226,8 @@ static void stop_all(void)
         log_wave();
     }
     for (int k = 0; k < 3; k++)
-        target[k] = state[k][0];
+        target[k] = true_pos(k);
+    sim_phys_gain(&phys, target, 0);
     error_code = 10;
 }
 
@@ -353,6 +387,7 @@ static void command(char *line)
             return;
         }
         running = 1;
+        sim_phys_gain(&phys, target, 1); /* the stage's gain acts about where the wave starts */
         wave_start = tick;
         wave_len = len;
         nrec = 0;
@@ -408,7 +443,7 @@ static void serve(int fd)
                 if (ch == 5) {
                     unsigned m = 0;
                     for (int k = 0; k < 3; k++)
-                        m |= (fabs(target[k] - state[k][0]) > 0.02 || fabs(state[k][1]) > 10) << k;
+                        m |= (fabs(target[k] - true_pos(k)) > 0.02 || fabs(true_vel(k)) > 10) << k;
                     emit("%x\n", m);
                 } else if (ch == 7)
                     emit("%c\n", 0xB1);
@@ -439,9 +474,52 @@ static void serve(int fd)
     }
 }
 
+/* The true stage from "key=value,key=value" with the sim stage's keys (truth.h), plus noise_um. */
+struct stage_opts {
+    struct sim_truth_opts t;
+    double noise_um;
+};
+static const struct fesla_option_spec stage_spec[] = {
+    SIM_TRUTH_OPTIONS(struct stage_opts, t),
+    {"noise_um", FESLA_OPT_DOUBLE, offsetof(struct stage_opts, noise_um), "0.001", 0, 1, NULL,
+     "sensor noise (rms) on reported positions"},
+    {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
+};
+
+static int stage_setup(char *spec)
+{
+    struct fesla_option items[48];
+    size_t n = 0;
+    for (char *kv = strtok(spec, ","); kv && n < 48; kv = strtok(NULL, ",")) {
+        char *eq = strchr(kv, '=');
+        items[n].key = kv;
+        items[n].value = eq ? eq + 1 : NULL;
+        if (eq)
+            *eq = 0;
+        n++;
+    }
+    struct fesla_options opts = {n, items};
+    struct stage_opts o;
+    struct sim_truth t;
+    struct fesla_derr e = {0, ""};
+    double x0[3] = {100, 100, 100};
+    if (fesla_options_parse(stage_spec, &opts, &o, "gcs-emu --stage", &e) ||
+        sim_truth_resolve(&o.t, &t, &e, "gcs-emu --stage")) {
+        fprintf(stderr, "%s\n", e.message);
+        return -1;
+    }
+    noise_um = o.noise_um;
+    if (sim_phys_init(&phys, &t, 1 / RATE, x0)) {
+        fprintf(stderr, "gcs-emu --stage: delay: too long\n");
+        return -1;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     int pty = 0, port = -1;
+    char stage[1024] = "";
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--pty"))
             pty = 1;
@@ -460,7 +538,9 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--noise") && i + 2 < argc) {
             emu_noise_init(&noise, argv[i + 1], argv[i + 2]);
             i += 2;
-        } else if (!strcmp(argv[i], "--after") && i + 1 < argc)
+        } else if (!strcmp(argv[i], "--stage") && i + 1 < argc)
+            snprintf(stage, sizeof stage, "%s", argv[++i]);
+        else if (!strcmp(argv[i], "--after") && i + 1 < argc)
             snprintf(after_cmd, sizeof after_cmd, "%s", argv[++i]);
         else if (!strcmp(argv[i], "--error-on") && i + 1 < argc) {
             char *eq = strchr(argv[++i], '=');
@@ -471,15 +551,14 @@ int main(int argc, char **argv)
         } else {
             fprintf(stderr, "usage: gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] "
                             "[--hang-after N [--hang-count M]] [--error-on CMD=CODE] [--close-after S] [--after CMD] "
-                            "[--noise SEED P]\n");
+                            "[--noise SEED P] [--stage KEY=VALUE,...]\n");
             return 2;
         }
     }
-    fesla_model m;
-    fesla_model_p545(&m);
-    fesla_dynamics_init(&dyn, &m, 1 / RATE);
+    if (stage_setup(stage))
+        return 2;
     for (int k = 0; k < 3; k++)
-        state[k][0] = target[k] = uprev[k] = 100;
+        target[k] = 100;
     for (int t = 1; t <= 3; t++)
         table[t] = calloc(TABLE_MAX, sizeof(double));
     trig_cap = TABLE_MAX;

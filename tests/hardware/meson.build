@@ -22,6 +22,10 @@ test('pi-gcs', executable('test-pi-gcs', 'test-pi-gcs.c', include_directories: d
     dependencies: [loader_dep, cmocka, libm]),
   suite: 'hardware', env: hardware_env, depends: [pi_gcs_module, gcs_emu], timeout: 120)
 
+test('pi-identify', executable('test-pi-identify', 'test-pi-identify.c', include_directories: devtest_inc,
+    dependencies: [loader_dep, patterns_dep, cmocka, libm]),
+  suite: 'hardware', env: hardware_env, depends: [pi_gcs_module, gcs_emu], timeout: 180)
+
 test('hw-cut', python, args: files('test_hw_cut.py'), suite: 'hardware', env: hardware_env,
   depends: hardware_deps, timeout: 300, is_parallel: false)
 
