@@ -385,9 +385,15 @@ static void test_lost_and_timeout(void **st)
     (void)st;
     struct fesla_derr e;
     struct fesla_stage_status ss;
-    struct fesla_stage *s = STAGE("stage-lost", "fault_lost_after_s=0.05");
-    assert_int_equal(s->ops->status(s, &ss, &e), FESLA_OK);
-    sleep_ms(80);
+    /* the device's clock starts inside its creation, between these two stamps */
+    int64_t before = now_ns();
+    struct fesla_stage *s = STAGE("stage-lost", "fault_lost_after_s=0.3");
+    int64_t after = now_ns();
+    int rc = s->ops->status(s, &ss, &e);
+    if (now_ns() - before < 250000000) /* a loaded machine may have taken longer to get here */
+        assert_int_equal(rc, FESLA_OK);
+    while (now_ns() < after + 320000000)
+        sleep_ms(10);
     assert_int_equal(s->ops->status(s, &ss, &e), FESLA_E_LOST);
     assert_non_null(strstr(e.message, "device lost"));
     s->ops->safe(s); /* still callable, never blocks */
