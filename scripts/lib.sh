@@ -2,7 +2,7 @@
 
 # Everything fesla builds and tests with, from Debian 12's archive only.
 BUILD_PACKAGES="gcc libc6-dev pkg-config meson ninja-build libjansson-dev libzmq3-dev libsystemd-dev libhdf5-dev libtiff-dev zlib1g-dev libusb-1.0-0-dev libserialport-dev"
-TEST_PACKAGES="libcmocka-dev python3 python3-numpy python3-scipy python3-zmq python3-h5py python3-tifffile hdf5-tools libaravis-dev aravis-tools systemd"
+TEST_PACKAGES="libcmocka-dev python3 python3-numpy python3-scipy python3-zmq python3-h5py python3-tifffile hdf5-tools libaravis-dev aravis-tools systemd groff-base chromium chromium-driver python3-selenium"
 
 # Install the Debian packages that are missing (apt-get update only when something is).
 ensure_packages() {
