@@ -97,6 +97,7 @@ struct sim_camera {
     pthread_cond_t cv;
     pthread_t thread;
     bool thread_up, acquiring, stop;
+    bool exposing;          /* the camera thread renders outside mu: configure waits for it */
     int64_t target, k;
     int64_t t_acq;
     int triggers;
@@ -186,6 +187,7 @@ static void *camera_thread(void *arg)
         double readout = c->o.readout_s * c->set.roi[3] / c->o.height;
         int64_t ready = t_s + (int64_t)((c->set.exposure_s + readout) * 1e9);
         int64_t k = c->k;
+        c->exposing = true;
         pthread_mutex_unlock(&c->mu);
         sleep_until(ready);
         struct slot tmp;
@@ -195,6 +197,8 @@ static void *camera_thread(void *arg)
         if (c->o.slow_ms > 0)
             sleep_until(now_ns() + (int64_t)(c->o.slow_ms * 1e6));
         pthread_mutex_lock(&c->mu);
+        c->exposing = false;
+        pthread_cond_broadcast(&c->cv);
         if (!c->acquiring || c->stop) {
             free(tmp.px);
             continue;
@@ -338,11 +342,15 @@ static int camera_configure(struct fesla_camera *cam, const struct fesla_camera_
     if ((rc = check_settings(c, s, err)))
         return rc;
     pthread_mutex_lock(&c->mu);
-    bool busy = c->acquiring;
-    pthread_mutex_unlock(&c->mu);
-    if (busy)
+    if (c->acquiring) {
+        pthread_mutex_unlock(&c->mu);
         return fesla_fail(err, FESLA_E_BUSY, "%s: configure: acquiring; stop first", c->d.name);
-    return apply_settings(c, s, err);
+    }
+    while (c->exposing) /* a frame of the stopped acquisition is still being rendered into lam */
+        pthread_cond_wait(&c->cv, &c->mu);
+    rc = apply_settings(c, s, err);
+    pthread_mutex_unlock(&c->mu);
+    return rc;
 }
 
 static int camera_start(struct fesla_camera *cam, int64_t frames, struct fesla_derr *err)
