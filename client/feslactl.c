@@ -8,6 +8,7 @@
  * exits 2; no daemon (a timeout) exits 3.
  */
 #include "fesla-client.h"
+#include "params.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -1069,24 +1070,62 @@ static int cmd_watch(int argc, char **argv)
     return 0;
 }
 
+/* The protocol with its parameters and templates expanded. With {n}, the counter starts at 1
+ * and goes up while the daemon's dry run says a file already exists, so that a second embryo
+ * gets the next free name. NULL with perr set (bad parameters) or e set (the daemon). */
+static json_t *expand_protocol(json_t *raw, json_t *vals, char *perr, size_t pn, fesla_client_error *e)
+{
+    struct params_builtin b = {.n = 1};
+    time_t now = time(NULL);
+    struct tm tm;
+    localtime_r(&now, &tm);
+    strftime(b.date, sizeof b.date, "%Y-%m-%d", &tm);
+    strftime(b.time, sizeof b.time, "%H%M%S", &tm);
+    perr[0] = 0;
+    int counter = params_use_counter(raw, vals);
+    for (;; b.n++) {
+        json_t *doc = params_expand(raw, vals, &b, perr, pn);
+        if (!doc || !counter)
+            return doc;
+        json_t *dry = fesla_protocol_run(C, json_incref(doc), 1, 0, e);
+        if (dry) {
+            json_decref(dry);
+            return doc;
+        }
+        int taken = !strcmp(e->code, "invalid_argument") && strstr(e->message, "exists") &&
+                    strstr(e->field, "path");
+        if (!taken || b.n >= 100000) {
+            json_decref(doc);
+            return NULL;
+        }
+        json_decref(doc);
+    }
+}
+
 static int cmd_protocol(int argc, char **argv)
 {
-    static const char H[] = "usage: feslactl protocol run FILE [--dry-run]\n"
+    static const char H[] = "usage: feslactl protocol run FILE [--set NAME=VALUE]... [--dry-run]\n"
                             "       feslactl protocol abort\n"
                             "  run: validate the protocol and plan every cut, then run it (its steps\n"
-                            "  print as they go); --dry-run prints the timeline instead.\n";
+                            "  print as they go); --dry-run prints the timeline instead.\n"
+                            "  --set NAME=VALUE  a parameter the protocol declares, e.g.\n"
+                            "                    --set anchor=pixel:255,256 --set embryo=7\n"
+                            "  File names may use {date}, {time} and {n} (the first free number).\n";
     if (argc < 2 || wants_help(argc, argv))
         return printf("%s", H), argc < 2 ? 2 : 0;
     fesla_client_error e;
     if (!strcmp(argv[1], "abort"))
         return done(fesla_protocol_abort(C, &e), &e, show_protocol_abort);
-    int dry = 0;
+    int dry = 0, nset = 0;
     const char *file = NULL;
+    char **set = calloc((size_t)argc, sizeof *set);
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "run"))
             continue;
         if (!strcmp(argv[i], "--dry-run"))
             dry = 1;
+        else if (!strcmp(argv[i], "--set") && i + 1 < argc)
+            set[nset++] = argv[++i];
         else if (argv[i][0] != '-' && !file)
             file = argv[i];
         else
@@ -1095,10 +1134,24 @@ static int cmd_protocol(int argc, char **argv)
     if (strcmp(argv[1], "run") || !file)
         return usage_error("protocol", "run FILE [--dry-run], or abort");
     json_error_t je;
-    json_t *doc = json_load_file(file, 0, &je);
-    if (!doc) {
+    json_t *raw = json_load_file(file, 0, &je);
+    if (!raw) {
         fprintf(stderr, "feslactl protocol: %s: %s (line %d)\n", file, je.text, je.line);
+        free(set);
         return 2;
+    }
+    char perr[512];
+    json_t *vals = params_values(raw, nset, set, perr, sizeof perr);
+    free(set);
+    json_t *doc = vals ? expand_protocol(raw, vals, perr, sizeof perr, &e) : NULL;
+    json_decref(raw);
+    json_decref(vals);
+    if (!doc) {
+        if (*perr) {
+            fprintf(stderr, "feslactl protocol: %s\n", perr);
+            return 2;
+        }
+        return failed(&e);
     }
     if (!dry)
         fesla_subscribe(C, "protocol", &e);

@@ -11,7 +11,7 @@ pkg = import('pkgconfig')
 pkg.generate(client_lib, name: 'fesla-client', filebase: 'fesla-client',
   description: 'Talk to feslad, the fesla laser ablation microscope daemon (API v1)',
   requires: ['libzmq', 'jansson'])
-feslactl = executable('feslactl', 'feslactl.c', dependencies: [client_dep, libm], install: true)
+feslactl = executable('feslactl', 'feslactl.c', 'params.c', dependencies: [client_dep, libm], install: true)
 protocol_files = files(
   'protocols/fig1e_arc_oscillation.json',
   'protocols/fig2a_open_cylinder.json',

@@ -216,6 +216,25 @@ def test_keygen_opens_a_curve_daemon():
         assert d.stop() == 0
 
 
+def test_protocol_parameters():
+    proto = os.path.join(PROTOCOLS, "fig1e_arc_oscillation.json")
+    with Daemon() as d:
+        for _ in range(2):  # a second embryo never collides with the first
+            r = ctl(d, "protocol", "run", proto, "--set", "anchor=pixel:255,256", "--set", "embryo=7")
+            assert r.returncode == 0 and "done" in r.stdout, r
+        got = sorted(os.listdir(os.path.join(d.dir, "data", "fig1e")))
+        today = time.strftime("%Y-%m-%d")
+        assert got == ["%s-embryo7-%d.h5" % (today, n) for n in (1, 2)], got
+        r = ctl(d, "--json", "protocol", "run", proto, "--set", "path=x/{embryo}-{n}.ome.tif", "--dry-run")
+        assert r.returncode == 0 and json.loads(r.stdout)["timeline"], r
+        for args, msg in ((["--set", "nope=1"], "--set nope: not a parameter of this protocol (parameters: anchor, embryo, path)"),
+                          (["--set", "anchor=pixel:1"], "--set anchor: must be pixel:U,V or stage:X,Y,Z (got pixel:1)"),
+                          (["--set", "embryo=seven"], "--set embryo: must be a number (got seven)"),
+                          (["--set", "embryo"], "--set: needs NAME=VALUE (got embryo)")):
+            r = ctl(d, "protocol", "run", proto, *args)
+            assert r.returncode == 2 and msg in r.stderr, (args, r)
+
+
 def test_watch_prints_text():
     with Daemon() as d:
         w = subprocess.Popen([FESLACTL, "--events", d.events, "--endpoint", d.command, "watch",
@@ -253,4 +272,4 @@ def test_usage_help_and_no_daemon():
 if __name__ == "__main__":
     run_tests([test_status_hello_config, test_move_arm_cut_abort, test_plan_svg_and_csv,
                test_fault_clear_and_errors, test_acquire_watch_and_protocols,
-               test_keygen_opens_a_curve_daemon, test_watch_prints_text, test_usage_help_and_no_daemon])
+               test_keygen_opens_a_curve_daemon, test_protocol_parameters, test_watch_prints_text, test_usage_help_and_no_daemon])

@@ -3,6 +3,7 @@ protocol: each dry-runs, and one runs to completion into a file that reads back.
 import glob
 import json
 import os
+import re
 import time
 import tempfile
 import sys
@@ -113,5 +114,31 @@ def test_a_protocol_runs_into_a_valid_file():
         c.close()
 
 
+def test_per_embryo_protocols():
+    """Parameters with defaults, --set-style overrides, and a counter that never collides."""
+    path = [p for p in PROTOCOLS if "fig1e" in p][0]
+    today = time.strftime("%Y-%m-%d")
+    with Daemon() as d, fesla.Client(d.command, d.events) as c:
+        files = []
+        for _ in range(2):
+            r = c.protocol_run(path, wait=True, timeout=120, params={"anchor": "pixel:300,240", "embryo": 7})
+            assert r["state"] == "done", r
+            files += r["acquisitions"]
+        assert [os.path.basename(f) for f in files] == ["%s-embryo7-%d.h5" % (today, n) for n in (1, 2)], files
+        want = c.plan(pattern("arc_front_Tm"), anchor={"pixel": [300, 240]})["anchor"]
+        assert max(abs(a - b) for a, b in zip(r["cuts"][0]["anchor"], want)) < 1e-6, (r["cuts"][0], want)
+        doc = c.expand_protocol(json.load(open(path)), {"embryo": 3, "path": "e{embryo}/{date}_{time}.ome.tif"})
+        acq = doc["steps"][0]["acquire"]["path"]
+        assert acq.startswith("e3/%s_" % today) and acq.endswith(".ome.tif") and not re.search(r"\{[a-z]+\}", json.dumps(doc)), acq
+        assert doc["steps"][3]["cut"]["anchor"] == {"stage": [100.0, 100.0, 100.0]}
+        for bad, field in (({"anchor": "pixel:1"}, "anchor"), ({"embryo": "seven"}, "embryo"), ({"nope": 1}, "nope")):
+            try:
+                c.expand_protocol(json.load(open(path)), bad)
+                raise AssertionError("accepted %s" % bad)
+            except fesla.Error as e:
+                assert e.code == "invalid_argument" and e.field == field, (bad, e)
+
+
 if __name__ == "__main__":
-    run_tests([test_draw_maps_pixels_as_the_daemon_does, test_client_methods_and_errors, test_every_protocol_dry_runs, test_a_protocol_runs_into_a_valid_file])
+    run_tests([test_draw_maps_pixels_as_the_daemon_does, test_client_methods_and_errors, test_every_protocol_dry_runs, test_a_protocol_runs_into_a_valid_file,
+               test_per_embryo_protocols])

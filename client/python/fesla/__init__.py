@@ -161,12 +161,37 @@ class Client:
     def acquire_stop(self, timeout=None):
         return self.call("acquire.stop", timeout=timeout)
 
-    def protocol_run(self, protocol, dry_run=False, wait=False, timeout=None):
+    def protocol_run(self, protocol, dry_run=False, wait=False, timeout=None, params=None):
+        """Run a protocol (a dict or a file). Its declared parameters take their defaults,
+        overridden by params ({"anchor": "pixel:255,256", "embryo": 7}); file names may use
+        {date}, {time} and {n}, the first number whose file does not exist yet (see
+        docs/clients.md, "Per-embryo protocols")."""
         if isinstance(protocol, str):
             with open(protocol) as f:
                 protocol = json.load(f)
+        protocol = self.expand_protocol(protocol, params)
         return self.call("protocol.run", timeout=timeout, protocol=protocol, dry_run=dry_run,
                          wait=wait)
+
+    def expand_protocol(self, protocol, params=None):
+        """The protocol with its parameters and templates expanded (as feslactl does)."""
+        values = protocol_values(protocol, params or {})
+        now = time.localtime()
+        builtin = {"date": time.strftime("%Y-%m-%d", now), "time": time.strftime("%H%M%S", now), "n": 1}
+        counter = _uses_counter(protocol.get("steps")) or _uses_counter(values)
+        while True:
+            doc = dict(protocol)
+            doc.pop("parameters", None)
+            doc["steps"] = _expand(protocol.get("steps", []), values, builtin, "steps")
+            if not counter:
+                return doc
+            try:
+                self.call("protocol.run", protocol=doc, dry_run=True)
+                return doc
+            except Error as e:
+                if not (e.code == "invalid_argument" and "exists" in e.message and "path" in (e.field or "")):
+                    raise
+            builtin["n"] += 1
 
     def protocol_abort(self):
         return self.call("protocol.abort")
@@ -190,6 +215,88 @@ class Client:
             if self._sub.poll(wait):
                 topic, body = self._sub.recv_multipart()
                 yield topic.decode(), json.loads(body)
+
+
+def _anchor(text):
+    """pixel:U,V or stage:X,Y,Z -> the anchor object, or None."""
+    for kind, n in (("pixel", 2), ("stage", 3)):
+        if isinstance(text, str) and text.startswith(kind + ":"):
+            try:
+                v = [float(x) for x in text[len(kind) + 1:].split(",")]
+            except ValueError:
+                return None
+            return {kind: v} if len(v) == n and all(x == x and abs(x) != float("inf") for x in v) else None
+    return None
+
+
+def protocol_values(protocol, params):
+    """The declared parameters' defaults, overridden by params (typed like each default)."""
+    decl = protocol.get("parameters", {})
+    vals = {}
+    for k, d in decl.items():
+        if not isinstance(d, dict) or "default" not in d:
+            raise Error("invalid_argument", "parameters.%s: needs a \"default\"" % k, "parameters." + k)
+        vals[k] = _anchor(d["default"]) if k == "anchor" and isinstance(d["default"], str) else d["default"]
+    for k, v in params.items():
+        if k not in decl:
+            raise Error("invalid_argument", "%s: not a parameter of this protocol (parameters: %s)"
+                        % (k, ", ".join(decl) or "none"), k)
+        d = decl[k]["default"]
+        if k == "anchor" or isinstance(d, dict):
+            a = v if isinstance(v, dict) else _anchor(v)
+            if not a:
+                raise Error("invalid_argument", "%s: must be pixel:U,V or stage:X,Y,Z (got %s)" % (k, v), k)
+            v = a
+        elif isinstance(d, (int, float)) and not isinstance(d, bool):
+            try:
+                v = float(v) if not isinstance(v, (int, float)) else v
+            except ValueError:
+                raise Error("invalid_argument", "%s: must be a number (got %s)" % (k, v), k)
+            v = int(v) if isinstance(d, int) and float(v).is_integer() else v
+        vals[k] = v
+    return vals
+
+
+def _text(v):
+    if isinstance(v, dict):
+        return ",".join("%g" % x for x in next(iter(v.values())))
+    return "%g" % v if isinstance(v, float) else str(v)
+
+
+def _expand(v, vals, builtin, where, depth=0):
+    import re
+    if isinstance(v, list):
+        return [_expand(x, vals, builtin, "%s[%d]" % (where, i), depth) for i, x in enumerate(v)]
+    if isinstance(v, dict):
+        return {k: _expand(x, vals, builtin, where + "." + k, depth) for k, x in v.items()}
+    if not isinstance(v, str) or "{" not in v:
+        return v
+    if depth > 4:
+        raise Error("invalid_argument", "%s: parameters refer to each other too deeply" % where, where)
+
+    def value(name):
+        if name in builtin:
+            return builtin[name]
+        if name not in vals:
+            raise Error("invalid_argument", "%s: {%s} is not a parameter of this protocol" % (where, name), where)
+        x = vals[name]
+        return _expand(x, vals, builtin, where, depth + 1) if isinstance(x, str) else x
+    whole = re.fullmatch(r"\{([^{}]+)\}", v)
+    if whole:
+        return value(whole.group(1))
+    parts = re.split(r"(\{\{|\{[^{}]*\})", v)
+    return "".join("{" if p == "{{" else _text(value(p[1:-1])) if p.startswith("{") and p.endswith("}") else p
+                   for p in parts)
+
+
+def _uses_counter(v):
+    if isinstance(v, str):
+        return "{n}" in v
+    if isinstance(v, list):
+        return any(_uses_counter(x) for x in v)
+    if isinstance(v, dict):
+        return any(_uses_counter(x) for x in v.values())
+    return False
 
 
 def read_run(path):
