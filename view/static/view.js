@@ -501,11 +501,21 @@ async function start() {
     banner(r.result.stopped === false ? r.result.message : `stopped: ${r.result.frames} frames in ${r.result.path}`, "info");
   });
   $("btn-calibrate").addEventListener("click", async () => {
-    banner("calibrating: the stage moves in a small pattern…", "info");
-    const r = await cmd("calibration.run", {});
+    banner("calibrating: the stage moves by a few µm in a small pattern and back…", "info");
+    $("btn-calibrate").disabled = true;
+    let r;
+    try {
+      r = await (await api("/api/calibrate", { method: "POST", body: "{}" })).json();
+    } finally {
+      $("btn-calibrate").disabled = false;
+    }
     if (!r.ok) return refused("Calibration", r);
-    S.info.calibration = r.result.calibration || S.info.calibration;
-    banner("calibrated: " + JSON.stringify(r.result.residuals || {}), "info");
+    const c = r.result, now = S.info.calibration;
+    S.calibration = c;
+    $("calib-info").textContent = `measured ${c.date}: ${c.um_per_pixel.toFixed(4)} µm/pixel (configured ${now.um_per_pixel}), ` +
+      `image turned ${c.image_angle_deg.toFixed(2)}°, flip ${c.image_flip}, residual ${c.residual_px.toFixed(3)} px over ${c.points} positions. ` +
+      `Not applied yet: put these in feslad.conf — ` + c.config.replace(/\n/g, " ");
+    banner("calibration measured (see Calibration)", "info");
   });
   tick();
   statusLoop();
