@@ -141,12 +141,21 @@ typedef struct fesla_identify_margin {
 
 void fesla_identify_margin_default(fesla_identify_margin *m);
 
+/* What the planner's single-mode model should be for a fitted axis: the planner plans with
+ * one mode, so its nominal values are the single mode that best reproduces the fitted
+ * stage (second resonance included) on motions like a plan's, 5-250 Hz. Without a second
+ * mode it is the fit itself. (With one, the delay comes out a few microseconds shorter:
+ * docs/identify.md.) */
+void fesla_identify_effective(const fesla_axis_fit *fit, double rate_hz, fesla_axis_dyn *eff);
+
 /* The identified model: the prior's limits and ranges; for each axis in `axes` (bit k: axis
- * k) the fit's main mode as its nominal values, the box from the margin, the confidence
- * interval (+- k_sd sd) in identified.ci; other axes keep the prior's values and box. The
- * caller fills identified's date, stage, method, validation and duration. */
+ * k) the effective single mode as its nominal values and a box that holds both it and the
+ * fit's main mode, widened by k_sd sd and the margin; the confidence interval (+- k_sd sd of
+ * the fit) in identified.ci; other axes keep the prior's values and box. The caller fills
+ * identified's date, stage, method, validation and duration. */
 int fesla_identify_model(const fesla_model *prior, const fesla_axis_fit fit[3], unsigned axes,
-                         const fesla_identify_margin *mg, fesla_model *out, fesla_error *err);
+                         const fesla_identify_margin *mg, double rate_hz, fesla_model *out,
+                         fesla_error *err);
 
 /* 0 if every identified parameter lies in the prior's box widened by the margin; else 1 and
  * msg says which axis and parameter lies where, in words an operator can act on. */
@@ -169,9 +178,13 @@ typedef struct fesla_trace_check {
 } fesla_trace_check;
 
 /* cmd and act: the stage-frame command and recorded position per sample (the stage at rest
- * at cmd[0] before), n samples at rate_hz. Returns 0, or -1 with err (bad trace). */
+ * at cmd[0] before), n samples at rate_hz. A box range narrower than the margin `floor`
+ * (NULL: the default margin) is judged as that wide: a prior that calls a parameter exact
+ * (p545's gain and delay) does not make every real stage a drifted one. Returns 0, or -1
+ * with err (bad trace). */
 int fesla_trace_check_model(const fesla_model *m, const double (*cmd)[3], const double (*act)[3],
-                            size_t n, double rate_hz, fesla_trace_check *out, fesla_error *err);
+                            size_t n, double rate_hz, const fesla_identify_margin *floor,
+                            fesla_trace_check *out, fesla_error *err);
 
 #ifdef __cplusplus
 }

@@ -54,8 +54,38 @@ static double *box_range(fesla_axis_box *b, int p)
     return p == 0 ? b->f_hz : p == 1 ? b->zeta : p == 2 ? b->gain : b->delay_s;
 }
 
+void fesla_identify_effective(const fesla_axis_fit *fit, double rate_hz, fesla_axis_dyn *eff)
+{
+    *eff = fit->d;
+    eff->mode2_weight = eff->mode2_ratio = eff->mode2_zeta = 0;
+    if (fit->d.mode2_weight == 0)
+        return;
+    fesla_excite_options o;
+    fesla_excite_options_default(&o);
+    o.rate_hz = rate_hz;
+    o.duration_s = 0.5;
+    o.f_hi_hz = 250;
+    o.share = 1;
+    size_t n = fesla_excite_length(&o);
+    double *u = malloc(n * sizeof *u), *y = malloc(n * sizeof *y);
+    fesla_error e;
+    fesla_axis_fit single;
+    fesla_fit_options fo;
+    fesla_fit_options_default(&fo);
+    fo.rate_hz = rate_hz;
+    fo.guess = *eff;
+    fo.search = 0;
+    if (u && y && !fesla_excite_make(&o, eff, u, &e)) {
+        fesla_axis_simulate(&fit->d, rate_hz, 0, u, n, y);
+        if (!fesla_fit_axis(u, y, n, &fo, &single, &e))
+            *eff = single.d;
+    }
+    free(u), free(y);
+}
+
 int fesla_identify_model(const fesla_model *prior, const fesla_axis_fit fit[3], unsigned axes,
-                         const fesla_identify_margin *mg, fesla_model *out, fesla_error *err)
+                         const fesla_identify_margin *mg, double rate_hz, fesla_model *out,
+                         fesla_error *err)
 {
     *out = *prior;
     snprintf(out->name, sizeof out->name, "identified");
@@ -65,16 +95,20 @@ int fesla_identify_model(const fesla_model *prior, const fesla_axis_fit fit[3], 
         if (!(axes >> k & 1))
             continue;
         fesla_axis_model *a = &out->axis[k];
-        a->f_hz = fit[k].d.f_hz;
-        a->zeta = fit[k].d.zeta;
-        a->gain = fit[k].d.gain;
-        a->delay_s = fit[k].d.delay_s;
+        fesla_axis_dyn eff;
+        fesla_identify_effective(&fit[k], rate_hz, &eff);
+        a->f_hz = eff.f_hz;
+        a->zeta = eff.zeta;
+        a->gain = eff.gain;
+        a->delay_s = eff.delay_s;
+        const double nominal[4] = {eff.f_hz, eff.zeta, eff.gain, eff.delay_s};
         for (int p = 0; p < 4; p++) {
             double est, sd, margin;
             param(&fit[k], mg, p, &est, &sd, &margin);
             double *b = box_range(&out->box[k], p), *ci = box_range(&out->identified.ci[k], p);
             ci[0] = est - mg->k_sd * sd, ci[1] = est + mg->k_sd * sd;
-            b[0] = est - mg->k_sd * sd - margin, b[1] = est + mg->k_sd * sd + margin;
+            b[0] = fmin(est, nominal[p]) - mg->k_sd * sd - margin;
+            b[1] = fmax(est, nominal[p]) + mg->k_sd * sd + margin;
             if (p == 3) /* a delay is never negative */
                 ci[0] = fmax(ci[0], 0), b[0] = fmax(b[0], 0);
         }
@@ -129,7 +163,7 @@ int fesla_identify_outside_prior(const fesla_model *prior, const fesla_axis_fit 
 /* ---- the check of a model against a recorded motion ---------------------------------------- */
 
 static void check_axis(const fesla_model *m, int k, const double *c, const double *a, size_t n,
-                       double rate, fesla_trace_check *out)
+                       double rate, const fesla_identify_margin *floor, fesla_trace_check *out)
 {
     const fesla_axis_model *am = &m->axis[k];
     fesla_axis_dyn d = {am->f_hz, am->zeta, am->gain, am->delay_s, 0, 0, 0};
@@ -150,12 +184,18 @@ static void check_axis(const fesla_model *m, int k, const double *c, const doubl
     for (int p = 0; p < 4; p++) {
         double est, sd, margin;
         param(&f, &mg, p, &est, &sd, &margin);
-        const double *r = box_range(&box, p);
+        double *r = box_range(&box, p);
         double rel = p == 3 ? 1 : nominal[p];
+        double fl = p == 0 ? floor->f_rel * rel : p == 1 ? floor->zeta_rel * rel
+                  : p == 2 ? floor->gain_rel * rel : floor->delay_s;
+        if (r[1] - r[0] < 2 * fl) { /* narrower than identification can promise */
+            double mid = (r[0] + r[1]) / 2;
+            r[0] = mid - fl, r[1] = mid + fl;
+        }
         out->dev[k][p] = p == 3 ? est - nominal[p] : est / nominal[p] - 1;
         out->sd[k][p] = sd / rel;
-        /* determined: its 3-sd interval fits within half the box (or 2 % / 2 us if exact) */
-        double half = fmax((r[1] - r[0]) / 2, p == 3 ? 2e-6 : 0.02 * nominal[p]);
+        /* determined: its 3-sd interval fits within half the (judged) box */
+        double half = (r[1] - r[0]) / 2;
         out->measured[k][p] = isfinite(sd) && 3 * sd <= half;
         if (!out->measured[k][p] || (est + 3 * sd >= r[0] && est - 3 * sd <= r[1]))
             continue;
@@ -176,9 +216,14 @@ static void check_axis(const fesla_model *m, int k, const double *c, const doubl
 }
 
 int fesla_trace_check_model(const fesla_model *m, const double (*cmd)[3], const double (*act)[3],
-                            size_t n, double rate_hz, fesla_trace_check *out, fesla_error *err)
+                            size_t n, double rate_hz, const fesla_identify_margin *floor,
+                            fesla_trace_check *out, fesla_error *err)
 {
     memset(out, 0, sizeof *out);
+    fesla_identify_margin dflt;
+    fesla_identify_margin_default(&dflt);
+    if (!floor)
+        floor = &dflt;
     char v[48];
     if (n < 2 || !(rate_hz >= 100 && rate_hz <= 1e6)) {
         snprintf(v, sizeof v, "%zu samples at %g Hz", n, rate_hz);
@@ -204,7 +249,7 @@ int fesla_trace_check_model(const fesla_model *m, const double (*cmd)[3], const 
             }
         }
         out->motion_um[k] = sqrt(ss / n);
-        check_axis(m, k, c, a, n, rate_hz, out);
+        check_axis(m, k, c, a, n, rate_hz, floor, out);
     }
     free(c), free(a);
     return 0;

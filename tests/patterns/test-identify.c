@@ -236,7 +236,7 @@ static void test_identified_model_and_the_prior(void **st)
     fesla_model m;
     fesla_error e;
     char msg[256];
-    assert_int_equal(fesla_identify_model(&prior, fit, 3, &mg, &m, &e), 0);
+    assert_int_equal(fesla_identify_model(&prior, fit, 3, &mg, RATE, &m, &e), 0);
     assert_int_equal(fesla_identify_outside_prior(&prior, fit, 3, &mg, msg, sizeof msg), 0);
     /* the box holds the stage and is the margin wide; z kept the prior's */
     assert_true(m.box[0].f_hz[0] < near.f && m.box[0].f_hz[1] > near.f);
@@ -258,6 +258,51 @@ static void test_identified_model_and_the_prior(void **st)
     assert_non_null(strstr(msg, "y: f 75"));
     assert_non_null(strstr(msg, "outside the prior box"));
     assert_int_equal(fesla_identify_outside_prior(&prior, fit, 1, &mg, msg, sizeof msg), 0);
+}
+
+/* A stage with a second resonance: the planner's single mode for it has a shorter delay than
+ * the physical one, the box holds both, and a cut-like motion checked against the identified
+ * model is inside its box. */
+static void test_effective_single_mode(void **st)
+{
+    (void)st;
+    struct truth t = {96, 0.26, 1, 50e-6, 5.5, 0.04, 0.004};
+    fesla_axis_fit fit[3];
+    double z[4];
+    identify_one(&t, FESLA_EXCITE_CHIRP, 0.001, z, &fit[0]);
+    fit[1] = fit[2] = fit[0];
+    fesla_axis_dyn eff;
+    fesla_identify_effective(&fit[0], RATE, &eff);
+    fesla_model prior, m;
+    fesla_model_p545(&prior);
+    fesla_identify_margin mg;
+    fesla_identify_margin_default(&mg);
+    fesla_error e;
+    assert_int_equal(fesla_identify_model(&prior, fit, 1, &mg, RATE, &m, &e), 0);
+    printf("physical delay %.1f us, effective %.1f us; box %.1f..%.1f us\n", fit[0].d.delay_s * 1e6,
+           eff.delay_s * 1e6, m.box[0].delay_s[0] * 1e6, m.box[0].delay_s[1] * 1e6);
+    assert_true(eff.delay_s < fit[0].d.delay_s - 2e-6 && eff.delay_s > fit[0].d.delay_s - 15e-6);
+    assert_true(m.box[0].delay_s[0] < eff.delay_s && m.box[0].delay_s[1] > fit[0].d.delay_s);
+    assert_float_equal(m.axis[0].delay_s, eff.delay_s, 1e-12);
+    /* an arc-like motion on the true stage: 3 um ring at 40 Hz on x, checked against m */
+    size_t n = 4000;
+    double(*cmd)[3] = malloc(n * sizeof *cmd), (*act)[3] = malloc(n * sizeof *act);
+    double *u = malloc(n * sizeof *u), *c = malloc(n * sizeof *c), *a = malloc(n * sizeof *a);
+    for (size_t i = 0; i < n; i++) {
+        double tt = i / RATE, w = fmin(1, fmax(0, (tt - 0.01) / 0.02)) * fmin(1, fmax(0, (0.18 - tt) / 0.02));
+        u[i] = 3 * w * sin(2 * M_PI * 40 * tt);
+    }
+    record(&t, u, n, 0.001, c, a);
+    for (size_t i = 0; i < n; i++) {
+        cmd[i][0] = c[i], act[i][0] = a[i];
+        cmd[i][1] = cmd[i][2] = act[i][1] = act[i][2] = 100;
+    }
+    fesla_trace_check ck;
+    assert_int_equal(fesla_trace_check_model(&m, (const double(*)[3])cmd, (const double(*)[3])act, n, RATE, NULL, &ck, &e), 0);
+    printf("arc-like on the identified model: rms %.4f um, f %+.2f %%, delay %+.1f us, %s\n", ck.rms_um[0],
+           100 * ck.dev[0][0], ck.dev[0][3] * 1e6, ck.outside ? ck.message : "inside its box");
+    assert_int_equal(ck.outside, 0);
+    free(cmd), free(act), free(u), free(c), free(a);
 }
 
 static void test_trace_check_tells_drift(void **st)
@@ -288,7 +333,7 @@ static void test_trace_check_tells_drift(void **st)
                         (double[2]){-10e-6, 10e-6});
     fesla_trace_check c;
     fesla_error e;
-    assert_int_equal(fesla_trace_check_model(&m, (const double(*)[3])cmd, (const double(*)[3])act, n, RATE, &c, &e), 0);
+    assert_int_equal(fesla_trace_check_model(&m, (const double(*)[3])cmd, (const double(*)[3])act, n, RATE, NULL, &c, &e), 0);
     printf("drifted x: rms %.4f %.4f %.4f um; x f %+.2f %% +- %.2f; %s\n", c.rms_um[0], c.rms_um[1],
            c.rms_um[2], 100 * c.dev[0][0], 100 * c.sd[0][0], c.message);
     assert_true(c.outside);
@@ -300,7 +345,7 @@ static void test_trace_check_tells_drift(void **st)
     fesla_model good = truth;
     fesla_model_set_box(&good, (double[2]){-0.02, 0.02}, (double[2]){-0.1, 0.1}, (double[2]){-0.005, 0.005},
                         (double[2]){-10e-6, 10e-6});
-    assert_int_equal(fesla_trace_check_model(&good, (const double(*)[3])cmd, (const double(*)[3])act, n, RATE, &c, &e), 0);
+    assert_int_equal(fesla_trace_check_model(&good, (const double(*)[3])cmd, (const double(*)[3])act, n, RATE, NULL, &c, &e), 0);
     assert_int_equal(c.outside, 0);
     assert_true(c.rms_um[0] < 0.002);
     free(cmd), free(act);
@@ -314,6 +359,7 @@ int main(void)
         cmocka_unit_test(test_fit_finds_random_stages),
         cmocka_unit_test(test_bad_records),
         cmocka_unit_test(test_identified_model_and_the_prior),
+        cmocka_unit_test(test_effective_single_mode),
         cmocka_unit_test(test_trace_check_tells_drift),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
