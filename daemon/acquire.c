@@ -72,7 +72,7 @@ static void *camera_main(void *arg)
     struct fesla_camera *cam = q->in->camera;
     struct fesla_derr e = {0, ""};
     uint16_t *scratch = malloc(q->frame_px * sizeof *scratch);
-    int64_t t0 = mono_ns(), last = -1;
+    int64_t t0 = fesla_now_ns(), last = -1;
     int quiet_ms = 0, limit_ms = (int)fmax(2000, 10e3 * q->a.cam.interval_s);
     if (!scratch || cam->ops->start(cam, q->a.frames, &e)) {
         set_error(q, "camera: %s", scratch ? e.message : "out of memory");
@@ -84,7 +84,7 @@ static void *camera_main(void *arg)
     while (!atomic_load(&q->stop)) {
         if (q->a.frames > 0 && last + 1 >= q->a.frames)
             break;
-        if (q->a.duration_s > 0 && mono_ns() - t0 >= (int64_t)(q->a.duration_s * 1e9))
+        if (q->a.duration_s > 0 && fesla_now_ns() - t0 >= (int64_t)(q->a.duration_s * 1e9))
             break;
         struct slot *s = ring_reserve(&q->ring);
         if (!s && !q->a.drop) { /* overflow = block: wait for room, the camera buffers */
@@ -235,7 +235,7 @@ static void file_due_cuts(struct writer *w, int64_t exposure_start, int all)
 static void preview(struct writer *w, const struct slot *s)
 {
     double hz = w->q->a.preview_hz;
-    int64_t now = mono_ns();
+    int64_t now = fesla_now_ns();
     if (hz <= 0 || now - w->last_preview < (int64_t)(1e9 / hz))
         return;
     w->last_preview = now;
@@ -291,7 +291,7 @@ static void write_frame(struct writer *w, const struct slot *s)
     struct acquisition *q = w->q;
     int64_t t0 = s->t_start_ns, t1 = t0 + (int64_t)(s->exposure_s * 1e9);
     file_due_cuts(w, t0, 0);
-    struct store_frame f = {s->index, s->t_camera_s, unix_ns() - (mono_ns() - t0),
+    struct store_frame f = {s->index, s->t_camera_s, wall_from_mono(t0),
                             {s->stage_um[0], s->stage_um[1], s->stage_um[2]}, flags_for(w, t0, t1),
                             s->px};
     char err[512];
@@ -314,7 +314,7 @@ static void *writer_main(void *arg)
     struct acquisition *q = w.q;
     w.sock = q->sock; /* connected before the thread started: nothing sent to it is lost */
     H5Eset_auto2(H5E_DEFAULT, NULL, NULL); /* HDF5 errors are reported, not printed */
-    int64_t last_flush = mono_ns();
+    int64_t last_flush = fesla_now_ns();
     char err[512];
     for (;;) {
         int busy = 0;
@@ -347,7 +347,7 @@ static void *writer_main(void *arg)
             ring_release(&q->ring);
             busy = 1;
         }
-        int64_t now = mono_ns();
+        int64_t now = fesla_now_ns();
         if (!atomic_load(&q->failed) && now - last_flush >= FLUSH_NS) {
             if (q->a.ops->flush(q->st, err, sizeof err))
                 set_error(q, "%s", err);

@@ -483,7 +483,7 @@ static void start_cut(struct daemon *d, struct pending *p, struct plan_request *
     j->follow_tol_um = d->cfg.safety.following_tolerance_um;
     d->job = j;
     log_debug("cut %u: planned, to the motion thread %.3f ms after the request (plan %.3f ms%s)",
-              j->cut_id, (mono_ns() - r->received_ns) * 1e-6, q->plan_ms, q->cached ? ", cached" : "");
+              j->cut_id, (fesla_now_ns() - r->received_ns) * 1e-6, q->plan_ms, q->cached ? ", cached" : "");
     p->kind = PENDING_JOB;
     p->extra = plan_facts(q);
     send_ptr(d->motion_sock, j);
@@ -634,7 +634,7 @@ static void cmd_status(struct daemon *d, struct request *r)
         s->stage.position_um[2], "stage_target", "x", s->stage.target_um[0], "y",
         s->stage.target_um[1], "z", s->stage.target_um[2], "on_target",
         s->stage.on_target == 7, "acquisition", "fault", "devices", devices_json(d), "uptime_s",
-        (mono_ns() - d->started_ns) * 1e-9, "api", (json_int_t)FESLA_API_VERSION);
+        (fesla_now_ns() - d->started_ns) * 1e-9, "api", (json_int_t)FESLA_API_VERSION);
     if (d->have_snap && s->shutter_ok && s->shutter.state >= 0 && s->shutter.state <= 3)
         json_object_set_new(o, "shutter_state", json_string(sh_state[s->shutter.state]));
     if (d->fault)

@@ -209,7 +209,7 @@ static void loop(struct daemon *d)
         session_tick(d);
         protocol_tick(d);
         drain_log(d);
-        int64_t now = mono_ns();
+        int64_t now = fesla_now_ns();
         /* the watchdog is petted only by a loop whose motion thread is alive */
         if (wd && now >= next_wd) {
             if (now - atomic_load(&d->motion.heartbeat_ns) < 5000000000LL)
@@ -235,8 +235,8 @@ static void shutdown_daemon(struct daemon *d)
     supervisor_abort(d, ABORT_EXIT);
     instrument_beam_safe(&d->in);
     d->in.stage->ops->safe(d->in.stage);
-    int64_t until = mono_ns() + 3000000000LL;
-    while (d->job && mono_ns() < until) {
+    int64_t until = fesla_now_ns() + 3000000000LL;
+    while (d->job && fesla_now_ns() < until) {
         zmq_pollitem_t it = {d->motion_sock, 0, ZMQ_POLLIN, 0};
         zmq_poll(&it, 1, 20);
         on_motion(d);
@@ -385,7 +385,7 @@ int main(int argc, char **argv)
     signal(SIGPIPE, SIG_IGN);
     signal(SIGXFSZ, SIG_IGN); /* a file-size limit is a write error to report, not a crash */
     d->sigfd = signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
-    d->started_ns = mono_ns();
+    d->started_ns = fesla_now_ns();
     log_info("feslad %s starting (%s)", FESLA_VERSION, d->cfg.source);
     lock_memory(d);
 

@@ -58,7 +58,7 @@ static void send_msg(struct ctx *c, const struct motion_msg *msg, int wait)
  * returns 1 (and the snapshot in *out if given) when it read them. */
 static int snapshot(struct ctx *c, int force, struct motion_msg *out)
 {
-    int64_t now = mono_ns();
+    int64_t now = fesla_now_ns();
     atomic_store(&c->m->heartbeat_ns, now);
     if (!force && now - c->last_snap < SNAPSHOT_NS)
         return 0;
@@ -137,7 +137,7 @@ static int settle(struct ctx *c, const double target[3], double tol, double time
                   double *off, struct fesla_derr *e)
 {
     struct fesla_stage *st = c->m->in->stage;
-    int64_t until = mono_ns() + (int64_t)(timeout_ms * 1e6);
+    int64_t until = fesla_now_ns() + (int64_t)(timeout_ms * 1e6);
     for (;;) {
         struct fesla_stage_status s;
         int rc = st->ops->status(st, &s, e);
@@ -150,7 +150,7 @@ static int settle(struct ctx *c, const double target[3], double tol, double time
          * its way to an overshoot, and position alone would call that settled */
         if (*off <= tol && !(s.moving & 7))
             return FESLA_OK;
-        if (mono_ns() >= until)
+        if (fesla_now_ns() >= until)
             return -1;
         snapshot(c, 0, NULL);
         sleep_ns(1000000);
@@ -237,7 +237,7 @@ static void stop_beam(struct run *r, int status, const char *fmt, ...)
     struct fesla_derr e;
     in->stage->ops->abort(in->stage, &e);
     long long when = atomic_load(&r->j->abort_ns); /* the control thread may have been first */
-    double t = ((when ? when : mono_ns()) - r->t_start) * 1e-9;
+    double t = ((when ? when : fesla_now_ns()) - r->t_start) * 1e-9;
     if (r->dl.r.stop_at_s > t) /* nothing passes the picker after this */
         r->dl.r.stop_at_s = t;
     r->j->status = status;
@@ -395,9 +395,9 @@ static void run_cut(struct ctx *c, struct job *j)
         return;
     }
     double off;
-    log_debug("cut %u: job received %.3f ms after the request", j->cut_id, (mono_ns() - j->received_ns) * 1e-6);
+    log_debug("cut %u: job received %.3f ms after the request", j->cut_id, (fesla_now_ns() - j->received_ns) * 1e-6);
     rc = settle(c, P->pos[0], m->safety.settle_um, m->safety.settle_timeout_ms, &off, &e);
-    log_debug("cut %u: settled %.3f ms after the request", j->cut_id, (mono_ns() - j->received_ns) * 1e-6);
+    log_debug("cut %u: settled %.3f ms after the request", j->cut_id, (fesla_now_ns() - j->received_ns) * 1e-6);
     if (rc < 0) {
         snprintf(j->reason, sizeof j->reason,
                  "the stage did not settle at the start: %.3g um away after %g ms", off,
@@ -458,7 +458,7 @@ static void run_cut(struct ctx *c, struct job *j)
         j->fault = 1;
         goto out;
     }
-    t_open = t_renew = mono_ns();
+    t_open = t_renew = fesla_now_ns();
     if ((rc = in->gate->ops->enable(in->gate, 1, &e))) {
         instrument_beam_safe(in);
         snprintf(j->reason, sizeof j->reason, "gate: %s", e.message);
@@ -471,7 +471,7 @@ static void run_cut(struct ctx *c, struct job *j)
     int64_t start_at = 0;
     if (!line && P->first_gate_s >= 0) {
         int64_t need = t_open + (int64_t)((P->opt.shutter_open_delay_s + 0.5e-3 - P->first_gate_s) * 1e9);
-        if (need > mono_ns())
+        if (need > fesla_now_ns())
             start_at = need;
     }
     if (atomic_load(&j->abort) || (rc = in->stage->ops->start(in->stage, start_at, &r.t_start, &e))) {
@@ -487,7 +487,7 @@ static void run_cut(struct ctx *c, struct job *j)
         goto out;
     }
     j->t_start_ns = r.t_start;
-    j->t_start_unix_ns = unix_ns() - (mono_ns() - r.t_start);
+    j->t_start_unix_ns = wall_from_mono(r.t_start);
     r.dl.r.shutter_open_at_s = line ? 0 : (t_open - r.t_start) * 1e-9;
     c->running = j;
     struct motion_msg started = {.type = MSG_CUT_STARTED, .job = j};
@@ -496,7 +496,7 @@ static void run_cut(struct ctx *c, struct job *j)
     int shutter_checked = line;
     for (;;) {
         rc = in->stage->ops->wait(in->stage, POLL_MS, &e);
-        int64_t now = mono_ns();
+        int64_t now = fesla_now_ns();
         if ((ab = atomic_load(&j->abort))) {
             static const char *why[] = {"", "aborted by a client", "disarmed", "arming expired",
                                         "a fault", "the daemon is stopping"};
@@ -558,8 +558,8 @@ static void run_cut(struct ctx *c, struct job *j)
     /* the beam path closes in order, then the rest of the record is collected */
     in->gate->ops->enable(in->gate, 0, &e);
     in->shutter->ops->close(in->shutter, &e);
-    j->t_end_ns = mono_ns();
-    j->t_end_unix_ns = unix_ns();
+    j->t_end_ns = fesla_now_ns();
+    j->t_end_unix_ns = wall_ns();
     if (!line)
         r.dl.r.shutter_close_at_s = (j->t_end_ns - r.t_start) * 1e-9;
     /* the recorder's last samples: a completed cut is still judged on them (a last pulse off
@@ -672,7 +672,7 @@ int motion_start(struct motion *m, void *zctx, const char *endpoint, struct inst
     m->safety = *safety;
     m->rt_priority = rt_priority;
     atomic_init(&m->armed_until_ns, 0);
-    atomic_init(&m->heartbeat_ns, mono_ns());
+    atomic_init(&m->heartbeat_ns, fesla_now_ns());
     atomic_init(&m->fault, 0);
     atomic_init(&m->quit, 0);
     /* connected here, before the thread runs: nothing either side sends is lost */

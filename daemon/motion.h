@@ -15,6 +15,7 @@
 #ifndef FESLAD_MOTION_H
 #define FESLAD_MOTION_H
 
+#include "clock.h"
 #include "config.h"
 #include "instrument.h"
 #include "planner.h"

@@ -1,6 +1,7 @@
 /* planner.c — the planner thread (see planner.h). */
 #include "planner.h"
 
+#include "clock.h"
 #include "delivery.h"
 #include "log.h"
 
@@ -52,12 +53,7 @@ void plan_request_free(struct plan_request *r)
     free(r);
 }
 
-static double ms_since(const struct timespec *t0)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (t.tv_sec - t0->tv_sec) * 1e3 + (t.tv_nsec - t0->tv_nsec) * 1e-6;
-}
+static double ms_since(int64_t t0) { return (fesla_now_ns() - t0) * 1e-6; }
 
 static void fail(struct plan_request *r, const char *code, const char *field, const char *fmt,
                  ...) __attribute__((format(printf, 4, 5)));
@@ -258,14 +254,13 @@ static json_t *detail_json(const struct plan_request *r, const struct prepared *
 
 static void plan_one(struct plan_request *r)
 {
-    struct timespec t0;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    int64_t t0 = fesla_now_ns();
     if (r->prep) { /* the control thread had it: only the detail is wanted */
         r->ok = 1;
         r->cached = 1;
         if (r->detail)
             r->detail_json = detail_json(r, r->prep);
-        r->plan_ms = ms_since(&t0);
+        r->plan_ms = ms_since(t0);
         return;
     }
     char *pj = fesla_pattern_to_json(r->pattern);
@@ -352,7 +347,7 @@ static void plan_one(struct plan_request *r)
     r->ok = 1;
     if (r->detail)
         r->detail_json = detail_json(r, pp);
-    r->plan_ms = ms_since(&t0);
+    r->plan_ms = ms_since(t0);
 }
 
 static void *planner_main(void *arg)

@@ -218,7 +218,7 @@ static void call(struct daemon *d, const char *cmd, json_t *args, int dry)
     r.capture = &P->cap;
     r.dry = dry;
     r.role = ROLE_OPERATOR;
-    r.received_ns = mono_ns();
+    r.received_ns = fesla_now_ns();
     r.cmd = cmd;
     r.root = json_pack("{so}", "args", args ? args : json_object()); /* takes args */
     r.args = json_object_get(r.root, "args");
@@ -235,7 +235,7 @@ static void event(struct daemon *d, const char *state, const struct step *s, jso
         json_object_set_new(ev, "kind", json_string(KIND[s->kind]));
     }
     if (P->state == P_RUNNING)
-        json_object_set_new(ev, "t_s", json_real((mono_ns() - P->t0) * 1e-9));
+        json_object_set_new(ev, "t_s", json_real((fesla_now_ns() - P->t0) * 1e-9));
     if (extra)
         json_object_update(ev, extra);
     json_decref(extra);
@@ -247,7 +247,7 @@ static void finish(struct daemon *d, const char *state, const char *code, const 
 {
     json_t *summary = json_pack("{sssssOsOsf}", "name", P->name, "state", state, "cuts", P->cuts,
                                 "acquisitions", P->acquisitions, "elapsed_s",
-                                P->t0 ? (mono_ns() - P->t0) * 1e-9 : 0.0);
+                                P->t0 ? (fesla_now_ns() - P->t0) * 1e-9 : 0.0);
     if (message)
         json_object_set_new(summary, "reason", json_string(message));
     if (!P->replied) {
@@ -352,7 +352,7 @@ static void validate_next(struct daemon *d)
         return;
     }
     P->state = P_RUNNING;
-    P->t0 = mono_ns();
+    P->t0 = fesla_now_ns();
     P->stack[0] = (struct frame){P->steps, P->n, 0, 0, 1};
     P->depth = 1;
     json_t *res = json_pack("{sssssOsf}", "name", P->name, "state", "running", "timeline",
@@ -447,8 +447,8 @@ static int step_progress(struct daemon *d, struct step *s)
         json_t *sec = json_object_get(s->args, "seconds"), *fr = json_object_get(s->args, "frames");
         if (sec) {
             if (!P->wait_until)
-                P->wait_until = mono_ns() + (int64_t)(json_number_value(sec) * 1e9);
-            if (mono_ns() < P->wait_until)
+                P->wait_until = fesla_now_ns() + (int64_t)(json_number_value(sec) * 1e9);
+            if (fesla_now_ns() < P->wait_until)
                 return 0;
             P->wait_until = 0;
             return 1;
@@ -473,9 +473,9 @@ static int step_progress(struct daemon *d, struct step *s)
             P->wait_match = json_incref(json_object_get(s->args, "match"));
             P->event_seen = 0;
             json_t *to = json_object_get(s->args, "timeout_s");
-            P->wait_until = json_is_number(to) ? mono_ns() + (int64_t)(json_number_value(to) * 1e9) : 0;
+            P->wait_until = json_is_number(to) ? fesla_now_ns() + (int64_t)(json_number_value(to) * 1e9) : 0;
         }
-        if (!P->event_seen && P->wait_until && mono_ns() >= P->wait_until) {
+        if (!P->event_seen && P->wait_until && fesla_now_ns() >= P->wait_until) {
             P->wait_topic[0] = 0;
             P->wait_until = 0;
             fail(d, s, "device_error", NULL, "the event did not come in time (timeout_s)");
@@ -648,7 +648,7 @@ json_t *protocol_status(void)
     return json_pack("{sssssssf}", "name", P->name, "state",
                      P->state == P_RUNNING ? "running" : "validating", "step",
                      P->cur ? P->cur->path : "", "elapsed_s",
-                     P->t0 ? (mono_ns() - P->t0) * 1e-9 : 0.0);
+                     P->t0 ? (fesla_now_ns() - P->t0) * 1e-9 : 0.0);
 }
 
 void protocol_shutdown(struct daemon *d)

@@ -208,7 +208,7 @@ void publish(struct daemon *d, const char *topic, json_t *ev)
     if (!ev)
         return;
     json_object_set_new(ev, "seq", json_integer((json_int_t)++d->seq));
-    json_object_set_new(ev, "t", json_real(unix_ns() * 1e-9));
+    json_object_set_new(ev, "t", json_real(wall_ns() * 1e-9));
     protocol_on_event(d, topic, ev);
     char *text = json_dumps(ev, JSON_COMPACT | JSON_ENSURE_ASCII);
     json_decref(ev);
@@ -258,7 +258,7 @@ void server_handle_command(struct daemon *d)
         return;
     d->requests++;
     struct request r = {0};
-    r.received_ns = mono_ns();
+    r.received_ns = fesla_now_ns();
     r.ident_len = zmq_msg_size(&f[0]) < sizeof r.ident ? zmq_msg_size(&f[0]) : sizeof r.ident;
     memcpy(r.ident, zmq_msg_data(&f[0]), r.ident_len);
     int first = 1;

@@ -278,9 +278,9 @@ void cmd_acquire_start(struct daemon *d, struct request *r)
     }
     d->acq = q;
     snprintf(d->acq_path, sizeof d->acq_path, "%s", a.path);
-    d->acq_next_progress = mono_ns() + 1000000000LL;
+    d->acq_next_progress = fesla_now_ns() + 1000000000LL;
     d->acq_last_bytes = 0;
-    d->acq_last_t = mono_ns();
+    d->acq_last_t = fesla_now_ns();
     d->acq_mb_s = 0;
     log_info("acquiring %dx%d frames every %.3g s to %s (%s)", w, h, a.cam.interval_s, a.path,
              ops->name);
@@ -303,7 +303,7 @@ static json_t *progress(struct daemon *d, const char *state)
                      "drops", (json_int_t)(atomic_load(&(q)->drops_ring) +
                                            atomic_load(&(q)->drops_device)),
                      "drops_writer", (json_int_t)atomic_load(&(q)->drops_ring),
-                     "mb_s", d->acq_mb_s, "elapsed_s", t0 ? (mono_ns() - t0) * 1e-9 : 0.0,
+                     "mb_s", d->acq_mb_s, "elapsed_s", t0 ? (fesla_now_ns() - t0) * 1e-9 : 0.0,
                      "bytes", (json_int_t)atomic_load(&(q)->bytes_written));
 }
 
@@ -350,7 +350,7 @@ void session_tick(struct daemon *d)
         finish(d);
         return;
     }
-    int64_t now = mono_ns();
+    int64_t now = fesla_now_ns();
     if (now >= d->acq_next_progress) {
         int64_t b = atomic_load(&d->acq->bytes_written);
         d->acq_mb_s = (b - d->acq_last_bytes) / ((now - d->acq_last_t) * 1e-9) / 1e6;
@@ -400,7 +400,7 @@ void session_on_writer(struct daemon *d)
                                     "\"t\":%.6f,\"data\":\"",
                                     (unsigned long long)m->index, m->t_camera_s, m->width,
                                     m->height, m->step, (unsigned long long)++d->seq,
-                                    unix_ns() * 1e-9);
+                                    wall_ns() * 1e-9);
                 for (size_t i = 0; i < nb; i += 3) {
                     unsigned v = p[i] << 16 | (i + 1 < nb ? p[i + 1] << 8 : 0) | (i + 2 < nb ? p[i + 2] : 0);
                     ev[k++] = T[v >> 18 & 63];
@@ -432,7 +432,7 @@ void session_event(struct daemon *d, const char *topic, const char *json)
     if (!m)
         return;
     m->type = ACQ_EVENT;
-    m->t_ns = unix_ns();
+    m->t_ns = wall_ns();
     snprintf(m->topic, sizeof m->topic, "%s", topic);
     m->json = strdup(json);
     to_writer(d, m);
@@ -512,8 +512,8 @@ void session_move(struct daemon *d, struct job *j, int done)
     m->type = ACQ_TIMELINE;
     m->kind = SPAN_MOVE;
     m->id = (uint32_t)j->token;
-    m->t0_ns = mono_ns();
-    m->t1_ns = done ? mono_ns() : INT64_MAX;
+    m->t0_ns = fesla_now_ns();
+    m->t1_ns = done ? fesla_now_ns() : INT64_MAX;
     to_writer(d, m);
 }
 
@@ -522,8 +522,8 @@ void session_shutdown(struct daemon *d)
     if (!d->acq)
         return;
     atomic_store(&d->acq->stop, 1);
-    int64_t until = mono_ns() + 10000000000LL;
-    while (!atomic_load(&d->acq->writer_done) && mono_ns() < until) {
+    int64_t until = fesla_now_ns() + 10000000000LL;
+    while (!atomic_load(&d->acq->writer_done) && fesla_now_ns() < until) {
         struct timespec ts = {0, 5000000};
         nanosleep(&ts, NULL);
         session_on_writer(d);

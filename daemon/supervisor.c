@@ -34,7 +34,7 @@ double supervisor_arm_remaining(const struct daemon *d)
 {
     if (!d->armed_until_ns)
         return 0;
-    double r = (d->armed_until_ns - mono_ns()) * 1e-9;
+    double r = (d->armed_until_ns - fesla_now_ns()) * 1e-9;
     return r > 0 ? r : 0;
 }
 
@@ -57,7 +57,7 @@ void supervisor_abort(struct daemon *d, int reason)
 {
     if (d->job) { /* the moment of the decision, for the record */
         long long zero = 0;
-        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, mono_ns());
+        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, fesla_now_ns());
     }
     /* the light first, from this thread, without waiting for the motion thread */
     instrument_beam_safe(&d->in);
@@ -80,7 +80,7 @@ void supervisor_fault(struct daemon *d, int code, const char *message)
     d->fault = 1;
     d->fault_code = code;
     snprintf(d->fault_msg, sizeof d->fault_msg, "%s", message);
-    d->fault_t_unix_ns = unix_ns();
+    d->fault_t_unix_ns = wall_ns();
     d->armed_until_ns = 0;
     atomic_store(&d->motion.armed_until_ns, 0);
     log_error("fault: %s (beam safe; fault.clear once the cause is gone)", message);
@@ -91,7 +91,7 @@ void supervisor_fault(struct daemon *d, int code, const char *message)
 
 void supervisor_arm(struct daemon *d, double seconds)
 {
-    d->armed_until_ns = mono_ns() + (int64_t)(seconds * 1e9);
+    d->armed_until_ns = fesla_now_ns() + (int64_t)(seconds * 1e9);
     atomic_store(&d->motion.armed_until_ns, d->armed_until_ns);
     log_info("armed for %.3g s", seconds);
     supervisor_publish_state(d, "armed");
@@ -114,7 +114,7 @@ void supervisor_disarm(struct daemon *d, int reason)
 
 void supervisor_tick(struct daemon *d)
 {
-    if (d->armed_until_ns && mono_ns() >= d->armed_until_ns)
+    if (d->armed_until_ns && fesla_now_ns() >= d->armed_until_ns)
         supervisor_disarm(d, ABORT_EXPIRED);
     supervisor_publish_state(d, NULL);
 }

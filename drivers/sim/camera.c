@@ -110,7 +110,7 @@ struct sim_camera {
 
 #define CM(c) ((struct sim_camera *)(c))
 
-static int64_t now_ns(void) { return world_now_ns(); }
+static int64_t now_ns(void) { return fesla_now_ns(); }
 
 static void sleep_until(int64_t t)
 {

@@ -43,7 +43,7 @@ static void gate_safe(struct fesla_gate *g)
 {
     struct sim_gate *gt = GT(g);
     struct sim_world *w = gt->d.w;
-    int64_t called = world_now_ns();
+    int64_t called = fesla_now_ns();
     pthread_mutex_lock(&w->mu);
     w->gate_external = false; /* the line no longer reaches the picker */
     switch_push(&w->gate, world_stamp(w, called), 0);
@@ -72,7 +72,7 @@ static int gate_enable(struct fesla_gate *g, int on, struct fesla_derr *err)
     if (rc)
         return rc;
     struct sim_world *w = gt->d.w;
-    int64_t called = world_now_ns();
+    int64_t called = fesla_now_ns();
     pthread_mutex_lock(&w->mu);
     int64_t t = world_stamp(w, called);
     if (gt->line) {

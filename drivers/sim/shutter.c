@@ -54,7 +54,7 @@ static void shutter_safe(struct fesla_shutter *s)
 {
     struct sim_shutter *sh = SH(s);
     struct sim_world *w = sh->d.w;
-    int64_t called = world_now_ns();
+    int64_t called = fesla_now_ns();
     pthread_mutex_lock(&w->mu);
     w->shutter_external = false;
     if (switch_on_at(&w->shutter, INT64_MAX) || sh->commanded)
@@ -85,7 +85,7 @@ static int shutter_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr
         return fesla_fail(err, FESLA_E_INVALID, "%s: open: lease_ms must be >= 0 (got %d)",
                           sh->d.name, lease_ms);
     struct sim_world *w = sh->d.w;
-    int64_t called = world_now_ns();
+    int64_t called = fesla_now_ns();
     pthread_mutex_lock(&w->mu);
     int64_t t = world_stamp(w, called);
     if (sh->external) { /* armed: from now the line decides */
@@ -110,7 +110,7 @@ static int shutter_renew(struct fesla_shutter *s, struct fesla_derr *err)
     if (rc)
         return rc;
     struct sim_world *w = sh->d.w;
-    int64_t called = world_now_ns();
+    int64_t called = fesla_now_ns();
     pthread_mutex_lock(&w->mu);
     int64_t t = world_stamp(w, called);
     if (!sh->commanded || (w->shutter.lease_end_ns && t >= w->shutter.lease_end_ns))
@@ -140,7 +140,7 @@ static int shutter_status(struct fesla_shutter *s, struct fesla_shutter_status *
     struct sim_world *w = sh->d.w;
     memset(o, 0, sizeof *o);
     pthread_mutex_lock(&w->mu);
-    int64_t now = world_now_ns();
+    int64_t now = fesla_now_ns();
     int armed = sh->commanded && !(w->shutter.lease_end_ns && now >= w->shutter.lease_end_ns);
     int cmd = sh->external ? armed && (w->lines & FESLA_LINE_SHUTTER) : armed;
     int phys = switch_on_at(&w->shutter, now);

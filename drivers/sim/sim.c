@@ -10,7 +10,7 @@ int sim_dev_init(struct sim_dev *d, const char *name, const struct sim_common_op
 {
     snprintf(d->name, sizeof d->name, "%s", name);
     d->c = *c;
-    d->created_ns = world_now_ns();
+    d->created_ns = fesla_now_ns();
     d->w = world_acquire(c->world, err);
     return d->w ? FESLA_OK : (err ? err->code : FESLA_E_INTERNAL);
 }
@@ -23,7 +23,7 @@ void sim_dev_fini(struct sim_dev *d)
 
 int sim_check(struct sim_dev *d, struct fesla_derr *err)
 {
-    double age = (world_now_ns() - d->created_ns) * 1e-9;
+    double age = (fesla_now_ns() - d->created_ns) * 1e-9;
     if (d->c.fault_lost_after_s > 0 && age >= d->c.fault_lost_after_s)
         return fesla_fail(err, FESLA_E_LOST, "%s: device lost (fault_lost_after_s = %g)", d->name,
                           d->c.fault_lost_after_s);

@@ -88,7 +88,7 @@ static void stop_here(struct sim_world *w, int state, int64_t called)
 static void stage_safe(struct fesla_stage *s)
 {
     struct sim_world *w = ST(s)->d.w;
-    int64_t called = world_now_ns();
+    int64_t called = fesla_now_ns();
     pthread_mutex_lock(&w->mu);
     stop_here(w, WAVE_ABORTED, called);
     pthread_mutex_unlock(&w->mu);
@@ -230,7 +230,7 @@ static int stage_start(struct fesla_stage *s, int64_t start_ns, int64_t *started
         /* at the first tick not yet computed, not before now (a late physics batch must not
          * start the wave in the past, before the shutter opened) and not before start_ns */
         int64_t n = w->tick + 1;
-        int64_t k_now = (world_now_ns() - w->t0_ns + w->dt_ns - 1) / w->dt_ns;
+        int64_t k_now = (fesla_now_ns() - w->t0_ns + w->dt_ns - 1) / w->dt_ns;
         if (k_now > n)
             n = k_now;
         if (start_ns > 0) {
@@ -258,10 +258,10 @@ static int stage_wait(struct fesla_stage *s, int timeout_ms, struct fesla_derr *
     if (rc)
         return rc;
     struct sim_world *w = st->d.w;
-    int64_t until = world_now_ns() + (int64_t)timeout_ms * 1000000;
+    int64_t until = fesla_now_ns() + (int64_t)timeout_ms * 1000000;
     struct timespec ts = {until / 1000000000, until % 1000000000};
     pthread_mutex_lock(&w->mu);
-    while ((w->wstate == WAVE_RUNNING || w->wstate == WAVE_ARMED) && world_now_ns() < until)
+    while ((w->wstate == WAVE_RUNNING || w->wstate == WAVE_ARMED) && fesla_now_ns() < until)
         pthread_cond_timedwait(&w->cv, &w->mu, &ts);
     if (w->wstate == WAVE_RUNNING || w->wstate == WAVE_ARMED)
         rc = fesla_fail(err, FESLA_E_TIMEOUT, "%s: wave still running after %d ms", st->d.name,

@@ -24,13 +24,6 @@
 static pthread_mutex_t registry_mu = PTHREAD_MUTEX_INITIALIZER;
 static struct sim_world *registry;
 
-int64_t world_now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
-}
-
 uint64_t sim_rand(uint64_t *s)
 {
     /* splitmix64: fast, good enough for sensor noise */
@@ -270,7 +263,7 @@ static void *physics(void *arg)
     int64_t next = w->t0_ns;
     pthread_mutex_lock(&w->mu);
     while (!w->stop) {
-        int64_t now = world_now_ns();
+        int64_t now = fesla_now_ns();
         while (w->t0_ns + (w->tick + 1) * w->dt_ns <= now)
             tick(w);
         pthread_cond_broadcast(&w->cv);
@@ -328,7 +321,7 @@ struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
     w->shutter.on_delay_s = w->shutter.off_delay_s = 1.5e-3;
     w->following_limit_um = 10;
     w->on_target_um = 0.02;
-    w->rng = 0x5eed5eed ^ (uint64_t)world_now_ns();
+    w->rng = 0x5eed5eed ^ (uint64_t)fesla_now_ns();
     for (int k = 0; k < 3; k++) {
         w->min_um[k] = 0, w->max_um[k] = 200;
         w->setpoint[k] = 100;
@@ -340,7 +333,7 @@ struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
     sim_truth_preset(1, &truth); /* until a stage is created with its own */
     sim_phys_init(&w->phys, &truth, 1.0 / w->rate_hz, w->setpoint);
     /* tick 0 on a whole millisecond, so batches and ticks line up */
-    w->t0_ns = world_now_ns() / 1000000 * 1000000;
+    w->t0_ns = fesla_now_ns() / 1000000 * 1000000;
     w->grid_anchor_ns = w->t0_ns;
     if (pthread_create(&w->thread, NULL, physics, w)) {
         free(w->hist), free(w->plog), free(w);

@@ -14,7 +14,7 @@
 #ifndef FESLA_SIM_WORLD_H
 #define FESLA_SIM_WORLD_H
 
-#include "fesla-driver.h"
+#include "fesla-driver-util.h" /* fesla_now_ns(): the one clock */
 #include "fesla-patterns.h"
 #include "truth.h"
 
@@ -113,7 +113,6 @@ struct sim_world {
 
 struct sim_world *world_acquire(const char *name, struct fesla_derr *err);
 void world_release(struct sim_world *w);
-int64_t world_now_ns(void);
 /* Caller holds w->mu. */
 bool switch_on_at(const struct sim_switch *s, int64_t t_ns);
 void switch_push(struct sim_switch *s, int64_t t_ns, int on);
