@@ -9,8 +9,9 @@
  *   feslad --list-ports             serial ports, with their USB identities
  *   feslad --version | --help
  *
- * This file starts the threads (see feslad.h for who owns what), runs the control thread's
- * loop and shuts down with the beam made safe first. SIGTERM and SIGINT end it with exit 0.
+ * This file reads the command line and the configuration, then opens the daemon (daemon.c;
+ * feslad.h says which thread owns what), runs the control loop until SIGTERM or SIGINT and
+ * closes it with the beam made safe first (exit 0).
  */
 #include "feslad.h"
 
@@ -36,8 +37,6 @@
 #define FESLA_VERSION "0"
 #endif
 
-#define MOTION_EP "inproc://fesla-motion"
-#define PLANNER_EP "inproc://fesla-planner"
 
 static int usage(FILE *f, int rc)
 {
@@ -117,48 +116,18 @@ static int drivers_command(const char *dir, const char *show)
 
 /* ---- the control thread --------------------------------------------------------------------- */
 
-static void on_motion(struct daemon *d)
+static void on_signal(struct daemon *d, void *ctx)
 {
-    struct motion_msg m;
-    while (zmq_recv(d->motion_sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m) {
-        switch (m.type) {
-        case MSG_SNAPSHOT:
-            d->snap = m.snap;
-            d->have_snap = 1;
-            break;
-        case MSG_FAULT:
-            supervisor_fault(d, m.code, m.message);
-            break;
-        case MSG_CUT_STARTED:
-            api_cut_started(d, m.job);
-            break;
-        case MSG_JOB_DONE:
-            api_job_done(d, m.job);
-            break;
-        }
+    int fd = *(int *)ctx;
+    struct signalfd_siginfo si;
+    if (read(fd, &si, sizeof si) == sizeof si) {
+        log_info("signal %d: stopping", (int)si.ssi_signo);
+        d->stopping = 1;
     }
 }
 
-static void on_planner(struct daemon *d)
-{
-    struct plan_request *q;
-    while (zmq_recv(d->planner_sock, &q, sizeof q, ZMQ_DONTWAIT) == (int)sizeof q)
-        api_plan_done(d, q);
-}
-
-static void drain_log(struct daemon *d)
-{
-    int level;
-    char line[400];
-    unsigned dropped;
-    for (int i = 0; i < 64 && log_next(&level, line, sizeof line, &dropped); i++) {
-        json_t *ev = json_pack("{ssss}", "level", log_level_name(level), "message", line);
-        if (dropped)
-            json_object_set_new(ev, "dropped_before", json_integer(dropped));
-        publish(d, "log", ev);
-    }
-}
-
+/* The loop, and what systemd hears: the watchdog is petted only by a loop whose motion thread
+ * is alive, and STATUS follows the state. */
 static void loop(struct daemon *d)
 {
     uint64_t wd_usec = 0;
@@ -166,51 +135,8 @@ static void loop(struct daemon *d)
     int64_t next_wd = 0, next_status = 0;
     char last_status[64] = "";
     while (!d->stopping) {
-        zmq_pollitem_t it[6] = {
-            {d->cmd, 0, ZMQ_POLLIN, 0},          {d->motion_sock, 0, ZMQ_POLLIN, 0},
-            {d->planner_sock, 0, ZMQ_POLLIN, 0}, {NULL, d->sigfd, ZMQ_POLLIN, 0},
-        };
-        int n = 4;
-        if (d->zap)
-            it[n++] = (zmq_pollitem_t){d->zap, 0, ZMQ_POLLIN, 0};
-        if (d->acq_sock)
-            it[n++] = (zmq_pollitem_t){d->acq_sock, 0, ZMQ_POLLIN, 0};
-        if (zmq_poll(it, n, 10) < 0 && zmq_errno() != EINTR)
-            break;
-        if (it[3].revents & ZMQ_POLLIN) {
-            struct signalfd_siginfo si;
-            if (read(d->sigfd, &si, sizeof si) == sizeof si) {
-                log_info("signal %d: stopping", (int)si.ssi_signo);
-                d->stopping = 1;
-            }
-        }
-        for (int i = 4; i < n; i++) {
-            if (!(it[i].revents & ZMQ_POLLIN))
-                continue;
-            if (it[i].socket == d->zap)
-                auth_handle(&d->auth, d->zap);
-            else
-                session_on_writer(d);
-        }
-        if (it[1].revents & ZMQ_POLLIN)
-            on_motion(d);
-        if (it[2].revents & ZMQ_POLLIN)
-            on_planner(d);
-        /* a burst of clients is served in turns with everything else */
-        for (int i = 0; i < 64 && (it[0].revents & ZMQ_POLLIN); i++) {
-            int ev = 0;
-            size_t sz = sizeof ev;
-            zmq_getsockopt(d->cmd, ZMQ_EVENTS, &ev, &sz);
-            if (!(ev & ZMQ_POLLIN))
-                break;
-            server_handle_command(d);
-        }
-        supervisor_tick(d);
-        session_tick(d);
-        protocol_tick(d);
-        drain_log(d);
+        daemon_turn(d, 10);
         int64_t now = fesla_now_ns();
-        /* the watchdog is petted only by a loop whose motion thread is alive */
         if (wd && now >= next_wd) {
             if (now - atomic_load(&d->motion.heartbeat_ns) < 5000000000LL)
                 sd_notify(0, "WATCHDOG=1");
@@ -218,7 +144,7 @@ static void loop(struct daemon *d)
         }
         if (now >= next_status) {
             char st[64];
-            snprintf(st, sizeof st, "%s%s", supervisor_state(d), d->armed_until_ns ? ", armed" : "");
+            snprintf(st, sizeof st, "%s%s", supervisor_state(d), d->sup.armed_until_ns ? ", armed" : "");
             if (strcmp(st, last_status)) {
                 sd_notifyf(0, "STATUS=%s", st);
                 snprintf(last_status, sizeof last_status, "%s", st);
@@ -226,44 +152,6 @@ static void loop(struct daemon *d)
             next_status = now + 100000000;
         }
     }
-}
-
-/* Beam first, then finish the running job, then take everything down. */
-static void shutdown_daemon(struct daemon *d)
-{
-    sd_notify(0, "STOPPING=1");
-    supervisor_abort(d, ABORT_EXIT);
-    instrument_beam_safe(&d->in);
-    d->in.stage->ops->safe(d->in.stage);
-    int64_t until = fesla_now_ns() + 3000000000LL;
-    while (d->job && fesla_now_ns() < until) {
-        zmq_pollitem_t it = {d->motion_sock, 0, ZMQ_POLLIN, 0};
-        zmq_poll(&it, 1, 20);
-        on_motion(d);
-    }
-    if (d->job)
-        log_error("the motion thread did not finish its job in 3 s; leaving anyway (beam safe)");
-    protocol_shutdown(d);
-    session_shutdown(d); /* the run file is closed with everything up to now */
-    motion_stop(&d->motion);
-    on_motion(d);
-    const void *stop = NULL;
-    zmq_send(d->planner_sock, &stop, sizeof stop, 0);
-    planner_stop(d->planner);
-    on_planner(d);
-    while (d->pending)
-        pending_drop(d, d->pending);
-    plan_cache_free(&d->plans);
-    json_decref(d->last_cut);
-    server_close(d);
-    zmq_close(d->motion_sock);
-    zmq_close(d->planner_sock);
-    if (d->acq_sock)
-        zmq_close(d->acq_sock);
-    instrument_close(&d->in);
-    zmq_ctx_term(d->zctx);
-    config_free(&d->cfg);
-    log_info("stopped");
 }
 
 /* The control thread answers clients and stops the beam on abort: on a busy machine it should
@@ -292,7 +180,13 @@ static void lock_memory(const struct daemon *d)
 #endif
 }
 
-int main(int argc, char **argv)
+struct options {
+    const char *config, *command, *events, *data, *plugins, *check, *show;
+    int sim, list, verbose, make_safe;
+};
+
+/* The command line; -1 to exit with *rc. */
+static int parse_options(int argc, char **argv, struct options *o, int *rc)
 {
     enum { O_CONFIG = 1, O_SIM, O_COMMAND, O_EVENTS, O_DATA, O_PLUGINS, O_CHECK, O_LIST,
            O_DESCRIBE, O_VERSION, O_HELP, O_VERBOSE, O_SAFE, O_PORTS };
@@ -305,77 +199,82 @@ int main(int argc, char **argv)
         {"help", no_argument, 0, O_HELP},                {"verbose", no_argument, 0, O_VERBOSE},
         {"make-safe", no_argument, 0, O_SAFE},           {"list-ports", no_argument, 0, O_PORTS},
         {0, 0, 0, 0}};
-    const char *config = NULL, *command = NULL, *events = NULL, *data = NULL, *plugins = NULL,
-               *check = NULL, *show = NULL;
-    int sim = 0, list = 0, verbose = 0, make_safe = 0, c;
+    int c;
     while ((c = getopt_long(argc, argv, "hv", longopts, NULL)) != -1) {
         switch (c) {
-        case O_CONFIG: config = optarg; break;
-        case O_SIM: sim = 1; break;
-        case O_COMMAND: command = optarg; break;
-        case O_EVENTS: events = optarg; break;
-        case O_DATA: data = optarg; break;
-        case O_PLUGINS: plugins = optarg; break;
-        case O_CHECK: check = optarg; break;
-        case O_LIST: list = 1; break;
-        case O_DESCRIBE: show = optarg; break;
-        case O_VERSION: printf("feslad %s (API %d)\n", FESLA_VERSION, FESLA_API_VERSION); return 0;
+        case O_CONFIG: o->config = optarg; break;
+        case O_SIM: o->sim = 1; break;
+        case O_COMMAND: o->command = optarg; break;
+        case O_EVENTS: o->events = optarg; break;
+        case O_DATA: o->data = optarg; break;
+        case O_PLUGINS: o->plugins = optarg; break;
+        case O_CHECK: o->check = optarg; break;
+        case O_LIST: o->list = 1; break;
+        case O_DESCRIBE: o->show = optarg; break;
+        case O_VERSION:
+            printf("feslad %s (API %d)\n", FESLA_VERSION, FESLA_API_VERSION);
+            *rc = 0;
+            return -1;
         case 'h':
-        case O_HELP: return usage(stdout, 0);
+        case O_HELP: *rc = usage(stdout, 0); return -1;
         case 'v':
-        case O_VERBOSE: verbose = 1; break;
-        case O_SAFE: make_safe = 1; break;
-        case O_PORTS: return fesla_serial_list(stdout) < 0 ? 1 : 0;
-        default: return usage(stderr, 2);
+        case O_VERBOSE: o->verbose = 1; break;
+        case O_SAFE: o->make_safe = 1; break;
+        case O_PORTS:
+            *rc = fesla_serial_list(stdout) < 0 ? 1 : 0;
+            return -1;
+        default: *rc = usage(stderr, 2); return -1;
         }
     }
-    if (optind != argc || (config && sim))
-        return usage(stderr, 2);
-    log_init(verbose);
-    /* HDF5 is told before anything else not to close files itself at exit: after a write
-     * error its own cleanup crashes on the file it failed to close, and a file left open is
-     * readable after `h5clear -s` anyway */
-    H5dont_atexit();
-    static struct daemon D;
-    struct daemon *d = &D;
-    const char *dir = plugins ? plugins : fesla_default_plugin_dir();
-    if (list || show)
-        return drivers_command(dir, show);
+    if (optind != argc || (o->config && o->sim)) {
+        *rc = usage(stderr, 2);
+        return -1;
+    }
+    return 0;
+}
 
+/* The configuration with the command line's overrides; 2 (after saying why) if it is bad. */
+static int load_config(struct daemon *d, const struct options *o)
+{
     char err[640];
-    if (config_load(&d->cfg, check ? check : sim ? NULL : config ? config : "/etc/fesla/feslad.conf",
-                    err, sizeof err)) {
+    const char *path = o->check ? o->check : o->sim ? NULL : o->config ? o->config : "/etc/fesla/feslad.conf";
+    if (config_load(&d->cfg, path, err, sizeof err)) {
         fprintf(stderr, "feslad: %s\n", err);
         return 2;
     }
-    const char *over[][2] = {{"command", command}, {"events", events}, {"data_dir", data},
-                             {"plugin_dir", plugins}};
+    const char *over[][2] = {{"command", o->command}, {"events", o->events}, {"data_dir", o->data},
+                             {"plugin_dir", o->plugins}};
     for (int i = 0; i < 4; i++)
         if (over[i][1] && config_set(&d->cfg, "daemon", over[i][0], over[i][1], err, sizeof err)) {
             fprintf(stderr, "feslad: --%s: %s\n", over[i][0], err);
             return 2;
         }
-    if (!plugins && d->cfg.daemon.plugin_dir[0])
-        dir = d->cfg.daemon.plugin_dir;
-    d->plugin_dir = dir;
-    if (make_safe) {
-        int failed = instrument_make_safe(&d->cfg, dir, err, sizeof err);
+    return 0;
+}
+
+/* --make-safe and --check-config: use the configuration, start nothing. */
+static int one_shot(struct daemon *d, const struct options *o)
+{
+    char err[640];
+    int rc = 0;
+    if (o->make_safe) {
+        int failed = instrument_make_safe(&d->cfg, d->plugin_dir, err, sizeof err);
         if (failed)
             fprintf(stderr, "feslad: --make-safe: %d device(s) not reached: %s\n", failed, err);
-        config_free(&d->cfg);
-        return failed ? 1 : 0;
+        rc = failed ? 1 : 0;
+    } else if (instrument_check(&d->cfg, d->plugin_dir, err, sizeof err)) {
+        fprintf(stderr, "feslad: %s\n", err);
+        return 2;
+    } else {
+        printf("%s: ok\n", o->check);
     }
-    if (check) {
-        if (instrument_check(&d->cfg, dir, err, sizeof err)) {
-            fprintf(stderr, "feslad: %s\n", err);
-            return 2;
-        }
-        printf("%s: ok\n", check);
-        config_free(&d->cfg);
-        return 0;
-    }
+    config_free(&d->cfg);
+    return rc;
+}
 
-    /* signals are read in the loop: every thread started below inherits the block */
+/* Signals are read in the loop: every thread started after this inherits the block. */
+static int block_signals(void)
+{
     sigset_t mask;
     sigemptyset(&mask);
     sigaddset(&mask, SIGINT);
@@ -384,40 +283,45 @@ int main(int argc, char **argv)
     pthread_sigmask(SIG_BLOCK, &mask, NULL);
     signal(SIGPIPE, SIG_IGN);
     signal(SIGXFSZ, SIG_IGN); /* a file-size limit is a write error to report, not a crash */
-    d->sigfd = signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
-    d->started_ns = fesla_now_ns();
+    return signalfd(-1, &mask, SFD_CLOEXEC | SFD_NONBLOCK);
+}
+
+int main(int argc, char **argv)
+{
+    struct options o = {0};
+    int rc;
+    if (parse_options(argc, argv, &o, &rc))
+        return rc;
+    log_init(o.verbose);
+    /* HDF5 is told before anything else not to close files itself at exit: after a write
+     * error its own cleanup crashes on the file it failed to close, and a file left open is
+     * readable after `h5clear -s` anyway */
+    H5dont_atexit();
+    static struct daemon D;
+    struct daemon *d = &D;
+    const char *dir = o.plugins ? o.plugins : fesla_default_plugin_dir();
+    if (o.list || o.show)
+        return drivers_command(dir, o.show);
+    if ((rc = load_config(d, &o)))
+        return rc;
+    d->plugin_dir = !o.plugins && d->cfg.daemon.plugin_dir[0] ? d->cfg.daemon.plugin_dir : dir;
+    if (o.make_safe || o.check)
+        return one_shot(d, &o);
+    int sigfd = block_signals();
     log_info("feslad %s starting (%s)", FESLA_VERSION, d->cfg.source);
     lock_memory(d);
-
-    if (instrument_open(&d->in, &d->cfg, dir, err, sizeof err)) {
+    char err[640];
+    if (daemon_open(d, err, sizeof err)) {
         log_error("%s", err);
         config_free(&d->cfg);
         return 1;
     }
-    calibration_init(&d->cal, &d->cfg.calibration, d->in.camera ? d->in.camera_info.pixel_um : 0,
-                     d->in.camera ? d->in.camera_info.sensor_width : 0,
-                     d->in.camera ? d->in.camera_info.sensor_height : 0);
-    d->zctx = zmq_ctx_new();
-    d->motion_sock = zmq_socket(d->zctx, ZMQ_PAIR);
-    d->planner_sock = zmq_socket(d->zctx, ZMQ_PAIR);
-    zmq_bind(d->motion_sock, MOTION_EP);
-    zmq_bind(d->planner_sock, PLANNER_EP);
-    d->planner = planner_start(d->zctx, PLANNER_EP);
-    if (!d->planner || motion_start(&d->motion, d->zctx, MOTION_EP, &d->in, &d->cfg.safety,
-                                    (int)d->cfg.daemon.rt_priority)) {
-        log_error("cannot start threads");
-        return 1;
-    }
-    if (server_open(d, err, sizeof err)) {
-        log_error("%s", err);
-        d->stopping = 1;
-        shutdown_daemon(d);
-        return 1;
-    }
+    daemon_watch(d, NULL, sigfd, on_signal, &sigfd);
     raise_control_priority(); /* after the threads started: they keep the default weight */
     sd_notify(0, "READY=1\nSTATUS=idle");
     log_info("ready");
     loop(d);
-    shutdown_daemon(d);
+    sd_notify(0, "STOPPING=1");
+    daemon_close(d);
     return 0;
 }

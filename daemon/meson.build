@@ -4,9 +4,17 @@ systemd = dependency('libsystemd')
 threads = dependency('threads')
 feslad_src = files(
   'feslad.c',
+  'daemon.c',
+  'request.c',
+  'bus.c',
+  'pending.c',
+  'jobs.c',
+  'subsystem.c',
   'server.c',
-  'api.c',
   'supervisor.c',
+  'cmd_info.c',
+  'cmd_motion.c',
+  'cuts.c',
   'auth.c',
   'config.c',
   'calibration.c',

@@ -28,9 +28,13 @@ enum cut_status { CUT_RUNNING = 0, CUT_DONE, CUT_ABORTED, CUT_FAILED };
 enum abort_reason { ABORT_NONE = 0, ABORT_CLIENT, ABORT_DISARMED, ABORT_EXPIRED, ABORT_FAULT,
                     ABORT_EXIT };
 
+struct daemon;
+
 struct job {
     int kind;
     uint64_t token;                  /* the control thread's */
+    /* control thread: the submitter's own ending (reply, keep the result), jobs.c */
+    void (*complete)(struct daemon *d, struct job *j);
     atomic_int abort;                /* enum abort_reason, set by the control thread */
     /* move */
     double target[3];
@@ -89,6 +93,7 @@ struct motion {
     atomic_llong heartbeat_ns;
     atomic_int fault;                /* latched by either thread; no cut starts while set */
     atomic_int quit;
+    int started;                     /* control thread: the thread runs */
 };
 
 int motion_start(struct motion *m, void *zctx, const char *endpoint, struct instrument *in,

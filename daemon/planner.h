@@ -43,8 +43,13 @@ void prepared_unref(struct prepared *p);
 
 enum plan_kind { PLAN_DRY_RUN, PLAN_FOR_CUT };
 
+struct daemon;
+
 struct plan_request {
     uint64_t token;                  /* the control thread's */
+    /* control thread: called with the request when the planner is done (or at once, from the
+     * cache); it owns the request then */
+    void (*done)(struct daemon *d, struct plan_request *r);
     int kind;
     int detail;                      /* dry run: add the path and the predicted pulses */
     fesla_pattern *pattern;          /* owned by the request */

@@ -20,6 +20,7 @@
  * cuts is the operator's consent to them.
  */
 #include "feslad.h"
+#include "session.h"
 
 #include "log.h"
 
@@ -75,7 +76,14 @@ struct proto {
     int replied;
 };
 
-static struct proto *P; /* one protocol at a time (the control thread's) */
+/* The subsystem's state: one protocol at a time. */
+struct protocols {
+    struct proto *run;
+};
+
+static const struct subsystem protocol_subsystem;
+
+static struct protocols *protos(struct daemon *d) { return subsystem_state(d, &protocol_subsystem); }
 
 static void free_steps(struct step *s, size_t n)
 {
@@ -107,13 +115,13 @@ static int parse_steps(struct daemon *d, const struct request *r, json_t *arr, c
     char field[256];
     snprintf(field, sizeof field, "%s", base);
     if (!json_is_array(arr) || json_array_size(arr) == 0)
-        return api_bad_arg(d, r, field, arr, "must be a non-empty array of steps");
+        return arg_bad(r, field, arr, "must be a non-empty array of steps");
     if (depth > 4)
-        return api_bad_arg(d, r, field, arr, "repeats nest at most 4 deep");
+        return arg_bad(r, field, arr, "repeats nest at most 4 deep");
     *n = json_array_size(arr);
     *out = calloc(*n, sizeof **out);
     if (!*out) {
-        reply_error(d, r, "internal", NULL, "out of memory");
+        reply_error(r, "internal", NULL, "out of memory");
         return -1;
     }
     for (size_t i = 0; i < *n; i++) {
@@ -131,11 +139,11 @@ static int parse_steps(struct daemon *d, const struct request *r, json_t *arr, c
             if (!strcmp(key, KIND[k]))
                 s->kind = k;
         if (!s->kind)
-            return api_bad_arg(d, r, s->path, st,
+            return arg_bad(r, s->path, st,
                                "must be one of {acquire|wait|cut|move|mark|stop|repeat: {...}}");
         snprintf(field, sizeof field, "%s.%s", s->path, key ? key : "");
         if (!json_is_object(args))
-            return api_bad_arg(d, r, field, args, "must be an object");
+            return arg_bad(r, field, args, "must be an object");
         s->args = json_incref(args);
         if (s->kind == K_WAIT) {
             json_t *sec = json_object_get(args, "seconds"), *fr = json_object_get(args, "frames"),
@@ -145,16 +153,16 @@ static int parse_steps(struct daemon *d, const struct request *r, json_t *arr, c
                                        json_number_value(sec) > 86400)) ||
                 (fr && (!json_is_integer(fr) || json_integer_value(fr) < 1)) ||
                 (ev && !json_is_string(ev)))
-                return api_bad_arg(d, r, field, args,
+                return arg_bad(r, field, args,
                                    "must be {seconds: 0..86400}, {frames: N >= 1} or {event: TOPIC}");
             s->est_s = sec ? json_number_value(sec) : 0;
         } else if (s->kind == K_MARK) {
             if (!json_is_string(json_object_get(args, "label")))
-                return api_bad_arg(d, r, field, args, "needs a label (a string)");
+                return arg_bad(r, field, args, "needs a label (a string)");
         } else if (s->kind == K_REPEAT) {
             json_t *c = json_object_get(args, "count");
             if (!json_is_integer(c) || json_integer_value(c) < 1 || json_integer_value(c) > 10000)
-                return api_bad_arg(d, r, field, args, "needs count (1..10000) and steps");
+                return arg_bad(r, field, args, "needs count (1..10000) and steps");
             s->count = (int)json_integer_value(c);
             char sub[300];
             snprintf(sub, sizeof sub, "%s.steps", field);
@@ -172,13 +180,13 @@ static int check_order(struct daemon *d, const struct request *r, struct step *s
     for (size_t i = 0; i < n; i++) {
         if (s[i].kind == K_ACQUIRE) {
             if (*acquiring)
-                return api_bad_arg(d, r, s[i].path, s[i].args,
+                return arg_bad(r, s[i].path, s[i].args,
                                    "an acquisition is already running here (stop it first)");
             *acquiring = 1;
         } else if (s[i].kind == K_STOP) {
             *acquiring = 0;
         } else if (s[i].kind == K_WAIT && json_object_get(s[i].args, "frames") && !*acquiring) {
-            return api_bad_arg(d, r, s[i].path, s[i].args, "waits for frames but nothing acquires");
+            return arg_bad(r, s[i].path, s[i].args, "waits for frames but nothing acquires");
         } else if (s[i].kind == K_REPEAT && check_order(d, r, s[i].sub, s[i].nsub, acquiring)) {
             return -1;
         }
@@ -212,6 +220,7 @@ static const char *command_of(int kind)
 /* Run a command as an internal request; its reply arrives in P->cap. */
 static void call(struct daemon *d, const char *cmd, json_t *args, int dry)
 {
+    struct proto *P = protos(d)->run;
     json_decref(P->cap.reply);
     P->cap = (struct capture){NULL, 0};
     struct request r = {0};
@@ -229,6 +238,7 @@ static void call(struct daemon *d, const char *cmd, json_t *args, int dry)
 
 static void event(struct daemon *d, const char *state, const struct step *s, json_t *extra)
 {
+    struct proto *P = protos(d)->run;
     json_t *ev = json_pack("{ssss}", "name", P->name, "state", state);
     if (s) {
         json_object_set_new(ev, "step", json_string(s->path));
@@ -245,6 +255,7 @@ static void event(struct daemon *d, const char *state, const struct step *s, jso
 static void finish(struct daemon *d, const char *state, const char *code, const char *field,
                    const char *message)
 {
+    struct proto *P = protos(d)->run;
     json_t *summary = json_pack("{sssssOsOsf}", "name", P->name, "state", state, "cuts", P->cuts,
                                 "acquisitions", P->acquisitions, "elapsed_s",
                                 P->t0 ? (fesla_now_ns() - P->t0) * 1e-9 : 0.0);
@@ -252,33 +263,32 @@ static void finish(struct daemon *d, const char *state, const char *code, const 
         json_object_set_new(summary, "reason", json_string(message));
     if (!P->replied) {
         if (code)
-            reply_error(d, &P->origin, code, field, "%s", message);
+            reply_error(&P->origin, code, field, "%s", message);
         else
-            reply_ok(d, &P->origin, json_incref(summary));
+            reply_ok(&P->origin, json_incref(summary));
     }
     if (P->state == P_RUNNING)
         event(d, state, NULL, json_incref(summary));
     log_info("protocol %s %s%s%s", P->name, state, message ? ": " : "", message ? message : "");
     json_decref(summary);
-    api_orphan_capture(d, &P->cap); /* a cut or a stop still under way answers into nothing */
+    pending_orphan_capture(&d->pending, &P->cap); /* a cut or a stop still under way answers into nothing */
     proto_free(P);
-    P = NULL;
+    protos(d)->run = NULL;
 }
 
 /* A step's call failed: stop everything the protocol started, then report. */
+static void stop_what_it_started(struct daemon *d);
+
 static void fail(struct daemon *d, const struct step *s, const char *code, const char *field,
                  const char *message)
 {
+    struct proto *P = protos(d)->run;
     char f[256], m[700];
     snprintf(f, sizeof f, "%s.%s%s%s", s->path, KIND[s->kind], field && *field ? "." : "",
              field ? field : "");
     snprintf(m, sizeof m, "%s.%s: %s", s->path, KIND[s->kind], message);
-    if (P->state == P_RUNNING) {
-        supervisor_abort(d, ABORT_CLIENT);
-        supervisor_disarm(d, ABORT_DISARMED);
-        if (d->acq)
-            atomic_store(&d->acq->stop, 1);
-    }
+    if (P->state == P_RUNNING)
+        stop_what_it_started(d);
     finish(d, P->state == P_RUNNING ? "failed" : "invalid", code, f, m);
 }
 
@@ -286,6 +296,7 @@ static void fail(struct daemon *d, const struct step *s, const char *code, const
 
 static void validate_next(struct daemon *d)
 {
+    struct proto *P = protos(d)->run;
     if (P->calling) {
         if (!P->cap.done)
             return;
@@ -346,7 +357,7 @@ static void validate_next(struct daemon *d)
     if (P->dry) {
         json_t *res = json_pack("{sssOsf}", "name", P->name, "timeline", P->timeline,
                                 "estimated_s", t);
-        reply_ok(d, &P->origin, res);
+        reply_ok(&P->origin, res);
         P->replied = 1;
         finish(d, "checked", NULL, NULL, NULL);
         return;
@@ -358,7 +369,7 @@ static void validate_next(struct daemon *d)
     json_t *res = json_pack("{sssssOsf}", "name", P->name, "state", "running", "timeline",
                             P->timeline, "estimated_s", t);
     if (!P->wait_reply) {
-        reply_ok(d, &P->origin, res);
+        reply_ok(&P->origin, res);
         P->replied = 1;
     } else {
         json_decref(res);
@@ -368,11 +379,11 @@ static void validate_next(struct daemon *d)
 
 /* ---- running ------------------------------------------------------------------------------------------ */
 
-static int matches(json_t *match, json_t *ev)
+static int matches(const json_t *match, const json_t *ev)
 {
     const char *k;
     json_t *v;
-    json_object_foreach(match, k, v)
+    json_object_foreach((json_t *)match, k, v)
     {
         if (!json_equal(json_object_get(ev, k), v))
             return 0;
@@ -383,6 +394,7 @@ static int matches(json_t *match, json_t *ev)
 /* The current step is done when this returns 1. */
 static int step_progress(struct daemon *d, struct step *s)
 {
+    struct proto *P = protos(d)->run;
     if (P->calling) {
         if (!P->cap.done)
             return 0;
@@ -422,7 +434,7 @@ static int step_progress(struct daemon *d, struct step *s)
     case K_ACQUIRE:
     case K_MOVE:
     case K_STOP:
-        if (s->kind == K_STOP && !d->acq)
+        if (s->kind == K_STOP && !session_running(d))
             return 1;
         call(d, command_of(s->kind), json_incref(s->args), 0);
         return 0;
@@ -454,11 +466,11 @@ static int step_progress(struct daemon *d, struct step *s)
             return 1;
         }
         if (fr) {
-            if (!d->acq) { /* it has ended (its frames were all taken): nothing more will come */
+            if (!session_running(d)) { /* it ended (its frames were all taken): no more will come */
                 P->frames_target = 0;
                 return 1;
             }
-            int64_t now = atomic_load(&d->acq->frames_written);
+            int64_t now = session_frames_written(d);
             if (!P->frames_target)
                 P->frames_target = now + json_integer_value(fr);
             if (now < P->frames_target)
@@ -493,7 +505,8 @@ static int step_progress(struct daemon *d, struct step *s)
 
 static void run_next(struct daemon *d)
 {
-    for (int guard = 0; guard < 64 && P; guard++) {
+    struct proto *P;
+    for (int guard = 0; guard < 64 && (P = protos(d)->run); guard++) {
         if (!P->cur) {
             struct frame *f = &P->stack[P->depth - 1];
             if (f->i >= f->n) {
@@ -517,7 +530,7 @@ static void run_next(struct daemon *d)
             event(d, "step", s, NULL);
         }
         int r = step_progress(d, P->cur);
-        if (r < 0 || !P)
+        if (r < 0 || !protos(d)->run)
             return;
         if (r == 0)
             return; /* waiting: the next loop turn goes on */
@@ -527,69 +540,76 @@ static void run_next(struct daemon *d)
 
 /* ---- the commands and the hooks ---------------------------------------------------------------------- */
 
-void cmd_protocol_run(struct daemon *d, struct request *r)
+/* A protocol file inside data_dir (a relative path); NULL after replying. */
+static json_t *load_file(struct daemon *d, const struct request *r, json_t *path)
 {
-    static const char *const known[] = {"protocol", "path", "dry_run", "wait", NULL};
-    int dry = 0, wait = 0;
-    if (api_need_operator(d, r) || api_known_args(d, r, known) ||
-        api_get_bool(d, r, "dry_run", &dry) < 0 || api_get_bool(d, r, "wait", &wait) < 0)
-        return;
-    if (P) {
-        reply_error(d, r, "busy", NULL, "protocol.run: protocol %s is running", P->name);
-        return;
+    const char *p = json_string_value(path);
+    char full[8192];
+    if (strstr(p, "..") || p[0] == '/') {
+        arg_bad(r, "path", path, "must be a relative path inside data_dir");
+        return NULL;
     }
-    json_t *doc = json_object_get(r->args, "protocol"), *path = json_object_get(r->args, "path");
-    json_t *loaded = NULL;
-    if (!doc && json_is_string(path)) {
-        /* a file inside data_dir (a relative path) */
-        const char *p = json_string_value(path);
-        char full[8192];
-        if (strstr(p, "..") || p[0] == '/') {
-            api_bad_arg(d, r, "path", path, "must be a relative path inside data_dir");
-            return;
-        }
-        snprintf(full, sizeof full, "%s/%s", d->cfg.daemon.data_dir, p);
-        json_error_t je;
-        loaded = json_load_file(full, JSON_REJECT_DUPLICATES, &je);
-        if (!loaded) {
-            char m[300];
-            snprintf(m, sizeof m, "cannot read it as JSON: %s (line %d)", je.text, je.line);
-            api_bad_arg(d, r, "path", path, m);
-            return;
-        }
-        doc = loaded;
+    snprintf(full, sizeof full, "%s/%s", d->cfg.daemon.data_dir, p);
+    json_error_t je;
+    json_t *loaded = json_load_file(full, JSON_REJECT_DUPLICATES, &je);
+    if (!loaded) {
+        char m[300];
+        snprintf(m, sizeof m, "cannot read it as JSON: %s (line %d)", je.text, je.line);
+        arg_bad(r, "path", path, m);
     }
+    return loaded;
+}
+
+/* The document's header and steps into a new protocol; NULL after replying. */
+static struct proto *parse_protocol(struct daemon *d, const struct request *r, json_t *doc)
+{
     if (!json_is_object(doc)) {
-        api_bad_arg(d, r, "protocol", doc, "required: {\"protocol\": 1, \"name\": ..., \"steps\": [...]} (or path)");
-        json_decref(loaded);
-        return;
+        arg_bad(r, "protocol", doc, "required: {\"protocol\": 1, \"name\": ..., \"steps\": [...]} (or path)");
+        return NULL;
     }
     json_t *ver = json_object_get(doc, "protocol"), *name = json_object_get(doc, "name");
     if (!json_is_integer(ver) || json_integer_value(ver) != 1) {
-        api_bad_arg(d, r, "protocol.protocol", ver, "must be 1");
-        json_decref(loaded);
-        return;
+        arg_bad(r, "protocol.protocol", ver, "must be 1");
+        return NULL;
     }
     if (!json_is_string(name) || !*json_string_value(name)) {
-        api_bad_arg(d, r, "protocol.name", name, "must be a non-empty string");
-        json_decref(loaded);
-        return;
+        arg_bad(r, "protocol.name", name, "must be a non-empty string");
+        return NULL;
     }
     struct proto *p = calloc(1, sizeof *p);
     if (!p) {
-        json_decref(loaded);
-        reply_error(d, r, "internal", NULL, "out of memory");
-        return;
+        reply_error(r, "internal", NULL, "out of memory");
+        return NULL;
     }
     snprintf(p->name, sizeof p->name, "%s", json_string_value(name));
     int acquiring = 0;
     if (parse_steps(d, r, json_object_get(doc, "steps"), "steps", &p->steps, &p->n, 0) ||
         check_order(d, r, p->steps, p->n, &acquiring)) {
-        json_decref(loaded);
         proto_free(p);
+        return NULL;
+    }
+    return p;
+}
+
+static void cmd_protocol_run(struct daemon *d, struct request *r)
+{
+    static const char *const known[] = {"protocol", "path", "dry_run", "wait", NULL};
+    int dry = 0, wait = 0;
+    if (arg_known(r, known) || arg_bool(r, "dry_run", &dry) < 0 || arg_bool(r, "wait", &wait) < 0)
+        return;
+    struct protocols *ps = protos(d);
+    if (ps->run) {
+        reply_error(r, "busy", NULL, "protocol.run: protocol %s is running", ps->run->name);
         return;
     }
+    json_t *doc = json_object_get(r->args, "protocol"), *path = json_object_get(r->args, "path");
+    json_t *loaded = NULL;
+    if (!doc && json_is_string(path) && !(doc = loaded = load_file(d, r, path)))
+        return;
+    struct proto *p = parse_protocol(d, r, doc);
     json_decref(loaded);
+    if (!p)
+        return;
     p->dry = dry;
     p->wait_reply = wait;
     p->state = P_VALIDATING;
@@ -597,34 +617,43 @@ void cmd_protocol_run(struct daemon *d, struct request *r)
     p->acquisitions = json_array();
     request_keep(&p->origin, r);
     collect_checks(p, p->steps, p->n);
-    P = p;
+    ps->run = p;
     log_info("protocol %s: %s %zu steps", p->name, dry ? "checking" : "validating", p->n);
     validate_next(d);
 }
 
-void cmd_protocol_abort(struct daemon *d, struct request *r)
+/* Everything a running protocol started stops: the beam, the arming, the acquisition (its
+ * file is closed with everything so far). */
+static void stop_what_it_started(struct daemon *d)
+{
+    supervisor_abort(d, ABORT_CLIENT);
+    supervisor_disarm(d, ABORT_DISARMED);
+    session_request_stop(d);
+}
+
+static void cmd_protocol_abort(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (api_need_operator(d, r) || api_known_args(d, r, known))
+    if (arg_known(r, known))
         return;
+    struct proto *P = protos(d)->run;
     if (!P) {
-        reply_ok(d, r, json_pack("{sb}", "aborted", 0));
+        reply_ok(r, json_pack("{sb}", "aborted", 0));
         return;
     }
     char name[128];
     snprintf(name, sizeof name, "%s", P->name);
-    if (P->state == P_RUNNING) {
-        supervisor_abort(d, ABORT_CLIENT);
-        supervisor_disarm(d, ABORT_DISARMED);
-        if (d->acq)
-            atomic_store(&d->acq->stop, 1); /* its file is closed with everything so far */
-    }
+    if (P->state == P_RUNNING)
+        stop_what_it_started(d);
     finish(d, "aborted", NULL, NULL, "aborted by a client");
-    reply_ok(d, r, json_pack("{sbss}", "aborted", 1, "name", name));
+    reply_ok(r, json_pack("{sbss}", "aborted", 1, "name", name));
 }
 
-void protocol_tick(struct daemon *d)
+/* ---- the subsystem ------------------------------------------------------------------------ */
+
+static void protocol_tick(struct daemon *d, void *st)
 {
+    struct proto *P = ((struct protocols *)st)->run;
     if (!P)
         return;
     if (P->state == P_VALIDATING)
@@ -633,26 +662,62 @@ void protocol_tick(struct daemon *d)
         run_next(d);
 }
 
-void protocol_on_event(struct daemon *d, const char *topic, json_t *ev)
+/* A wait step for an event: the next one on its topic whose fields match. */
+static void on_event(void *ctx, const char *topic, const json_t *ev, const char *text, size_t len)
 {
-    (void)d;
-    if (P && P->wait_topic[0] && !strcmp(topic, P->wait_topic) &&
+    (void)text, (void)len;
+    struct proto *P = ((struct protocols *)ctx)->run;
+    if (P && ev && P->wait_topic[0] && !strcmp(topic, P->wait_topic) &&
         (!P->wait_match || matches(P->wait_match, ev)))
         P->event_seen = 1;
 }
 
-json_t *protocol_status(void)
+static void protocol_status(struct daemon *d, void *st, json_t *o)
 {
-    if (!P)
-        return json_null();
-    return json_pack("{sssssssf}", "name", P->name, "state",
-                     P->state == P_RUNNING ? "running" : "validating", "step",
-                     P->cur ? P->cur->path : "", "elapsed_s",
-                     P->t0 ? (fesla_now_ns() - P->t0) * 1e-9 : 0.0);
+    (void)d;
+    struct proto *P = ((struct protocols *)st)->run;
+    json_object_set_new(o, "protocol",
+                        !P ? json_null()
+                           : json_pack("{sssssssf}", "name", P->name, "state",
+                                       P->state == P_RUNNING ? "running" : "validating", "step",
+                                       P->cur ? P->cur->path : "", "elapsed_s",
+                                       P->t0 ? (fesla_now_ns() - P->t0) * 1e-9 : 0.0));
 }
 
-void protocol_shutdown(struct daemon *d)
+static int protocol_start(struct daemon *d, void **st, char *err, size_t n)
 {
-    if (P)
-        finish(d, "aborted", NULL, NULL, "the daemon is stopping");
+    struct protocols *ps = calloc(1, sizeof *ps);
+    if (!ps) {
+        snprintf(err, n, "protocols: out of memory");
+        return -1;
+    }
+    bus_listen(&d->bus, on_event, ps);
+    *st = ps;
+    return 0;
 }
+
+static void protocol_stop(struct daemon *d, void *st)
+{
+    struct protocols *ps = st;
+    if (ps->run)
+        finish(d, "aborted", NULL, NULL, "the daemon is stopping");
+    bus_unlisten(&d->bus, on_event, ps);
+    free(ps);
+}
+
+static const struct command commands[] = {
+    {"protocol.run", ROLE_OPERATOR, cmd_protocol_run},     /* validate, plan, then run one */
+    {"protocol.abort", ROLE_OPERATOR, cmd_protocol_abort}, /* stop it and what it started */
+    {NULL, 0, NULL},
+};
+
+static const struct subsystem protocol_subsystem = {
+    .name = "protocols",
+    .order = 40,
+    .commands = commands,
+    .start = protocol_start,
+    .tick = protocol_tick,
+    .status = protocol_status,
+    .stop = protocol_stop,
+};
+FESLAD_SUBSYSTEM(protocol_subsystem)

@@ -9,6 +9,7 @@
 #include "feslad.h"
 
 #include "log.h"
+#include "subsystem.h"
 
 #include <errno.h>
 #include <stdarg.h>
@@ -101,6 +102,16 @@ static void *open_socket(struct daemon *d, int type, const char *ep, char *err, 
     return s;
 }
 
+/* The PUB socket is one listener of the event bus. */
+static void to_subscribers(void *ctx, const char *topic, const json_t *ev, const char *text,
+                           size_t len)
+{
+    (void)ev;
+    void *pub = ctx;
+    zmq_send(pub, topic, strlen(topic), ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    zmq_send(pub, text, len, ZMQ_DONTWAIT);
+}
+
 int server_open(struct daemon *d, char *err, size_t n)
 {
     if (d->cfg.daemon.auth == 1) {
@@ -118,6 +129,7 @@ int server_open(struct daemon *d, char *err, size_t n)
         return -1;
     if (!(d->pub = open_socket(d, ZMQ_PUB, d->cfg.daemon.events, err, n)))
         return -1;
+    bus_listen(&d->bus, to_subscribers, d->pub);
     log_info("serving commands on %s, events on %s%s", d->cfg.daemon.command, d->cfg.daemon.events,
              d->have_auth ? " (CURVE)" : "");
     return 0;
@@ -125,6 +137,8 @@ int server_open(struct daemon *d, char *err, size_t n)
 
 void server_close(struct daemon *d)
 {
+    if (d->pub)
+        bus_unlisten(&d->bus, to_subscribers, d->pub);
     if (d->cmd)
         zmq_close(d->cmd);
     if (d->pub)
@@ -134,90 +148,6 @@ void server_close(struct daemon *d)
     d->cmd = d->pub = d->zap = NULL;
     if (d->have_auth)
         auth_free(&d->auth);
-}
-
-void request_release(struct request *r)
-{
-    json_decref(r->id);
-    json_decref(r->root);
-    r->id = r->root = NULL;
-    r->args = NULL;
-    r->cmd = NULL;
-}
-
-/* What a reply needs later: the route back and the id (not the request's body). */
-void request_keep(struct request *dst, const struct request *src)
-{
-    memcpy(dst->ident, src->ident, src->ident_len);
-    dst->ident_len = src->ident_len;
-    dst->delim = src->delim;
-    dst->id = json_incref(src->id);
-    dst->role = src->role;
-    dst->received_ns = src->received_ns;
-    dst->capture = src->capture;
-    dst->dry = src->dry;
-    dst->root = NULL, dst->args = NULL, dst->cmd = NULL;
-}
-
-static void send_reply(struct daemon *d, const struct request *r, json_t *msg)
-{
-    if (r->capture) { /* an internal request: the caller reads it from there (if still there) */
-        json_decref(r->capture->reply);
-        r->capture->reply = msg;
-        r->capture->done = 1;
-        return;
-    }
-    char *text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
-    json_decref(msg);
-    if (!text)
-        return;
-    /* ROUTER without ROUTER_MANDATORY drops what it cannot route: a vanished client */
-    zmq_send(d->cmd, r->ident, r->ident_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    if (r->delim)
-        zmq_send(d->cmd, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    zmq_send(d->cmd, text, strlen(text), ZMQ_DONTWAIT);
-    free(text);
-}
-
-void reply_ok(struct daemon *d, const struct request *r, json_t *result)
-{
-    send_reply(d, r, json_pack("{sOsbso}", "id", r->id ? r->id : json_null(), "ok", 1, "result",
-                               result ? result : json_object()));
-}
-
-void reply_error(struct daemon *d, const struct request *r, const char *code, const char *field,
-                 const char *fmt, ...)
-{
-    char msg[640];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    json_t *e = json_pack("{ssss}", "code", code, "message", msg);
-    if (!e) /* a message that is not valid UTF-8 (it quotes the client's bytes) */
-        e = json_pack("{ssss}", "code", code, "message", "(message not printable)");
-    if (field && *field)
-        json_object_set_new(e, "field", json_string(field));
-    send_reply(d, r, json_pack("{sOsbso}", "id", r->id ? r->id : json_null(), "ok", 0, "error", e));
-    if (strcmp(code, "bad_request"))
-        log_debug("%s: %s: %s", r->cmd ? r->cmd : "?", code, msg);
-}
-
-void publish(struct daemon *d, const char *topic, json_t *ev)
-{
-    if (!ev)
-        return;
-    json_object_set_new(ev, "seq", json_integer((json_int_t)++d->seq));
-    json_object_set_new(ev, "t", json_real(wall_ns() * 1e-9));
-    protocol_on_event(d, topic, ev);
-    char *text = json_dumps(ev, JSON_COMPACT | JSON_ENSURE_ASCII);
-    json_decref(ev);
-    if (!text)
-        return;
-    zmq_send(d->pub, topic, strlen(topic), ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    zmq_send(d->pub, text, strlen(text), ZMQ_DONTWAIT);
-    session_event(d, topic, text); /* a run file records what its clients saw */
-    free(text);
 }
 
 /* Printable excerpt of a client's bytes for an error message. */
@@ -233,6 +163,93 @@ static void excerpt(const void *data, size_t len, char *out, size_t n)
         out[k] = 0;
 }
 
+/* ---- the API request path --------------------------------------------------------------- */
+
+static int bad_request(struct daemon *d, const struct request *r, const char *field,
+                       const char *message)
+{
+    d->bad_requests++;
+    reply_error(r, "bad_request", field, "%s", message);
+    return -1;
+}
+
+/* The payload as a request object: root, id, cmd and args set, or -1 after replying. */
+static int parse_request(struct daemon *d, struct request *r, const void *data, size_t len)
+{
+    char m[480];
+    if ((int64_t)len > d->cfg.daemon.max_request_bytes) {
+        snprintf(m, sizeof m,
+                 "request of %zu bytes exceeds the limit of %lld bytes ([daemon] max_request_bytes)",
+                 len, (long long)d->cfg.daemon.max_request_bytes);
+        return bad_request(d, r, NULL, m);
+    }
+    json_error_t je;
+    r->root = json_loadb(data, len, 0, &je);
+    if (!r->root) {
+        char ex[200];
+        excerpt(data, len, ex, sizeof ex);
+        snprintf(m, sizeof m, "not JSON: %s at byte %d (got \"%s\")", je.text, je.position, ex);
+        return bad_request(d, r, NULL, m);
+    }
+    if (!json_is_object(r->root))
+        return bad_request(d, r, NULL, "a request must be a JSON object");
+    r->id = json_incref(json_object_get(r->root, "id"));
+    json_t *cmd = json_object_get(r->root, "cmd");
+    if (!json_is_string(cmd))
+        return bad_request(d, r, "cmd", cmd ? "cmd: must be a string" : "cmd: missing");
+    r->cmd = json_string_value(cmd);
+    json_t *args = json_object_get(r->root, "args");
+    if (args && !json_is_object(args) && !json_is_null(args)) {
+        reply_error(r, "invalid_argument", "args", "args: must be an object");
+        return -1;
+    }
+    const char *key;
+    json_t *v;
+    json_object_foreach(r->root, key, v) /* a misspelt member is a client bug worth naming */
+    {
+        (void)v;
+        if (strcmp(key, "id") && strcmp(key, "cmd") && strcmp(key, "args")) {
+            snprintf(m, sizeof m, "%.200s: unknown member of a request (known: id, cmd, args)", key);
+            return bad_request(d, r, key, m);
+        }
+    }
+    if (!args || json_is_null(args)) {
+        json_object_set_new(r->root, "args", json_object());
+        args = json_object_get(r->root, "args");
+    }
+    r->args = args;
+    return 0;
+}
+
+void api_request(struct daemon *d, struct request *r, const void *data, size_t len)
+{
+    d->requests++;
+    if (parse_request(d, r, data, len) == 0)
+        api_dispatch(d, r);
+    request_release(r);
+}
+
+void api_dispatch(struct daemon *d, struct request *r)
+{
+    const struct command *c = command_find(r->cmd);
+    if (!c) {
+        char list[1024], q[96];
+        command_names(list, sizeof list);
+        json_t *name = json_string(r->cmd);
+        reply_error(r, "unknown_command", "cmd", "cmd: no such command (got %s; known: %s)",
+                    json_quote(name, q, sizeof q), list);
+        json_decref(name);
+        return;
+    }
+    if (r->role < c->role) {
+        reply_error(r, "not_permitted", NULL, "%s: not permitted for the %s role", r->cmd,
+                    role_name(r->role));
+        return;
+    }
+    c->run(d, r);
+}
+
+/* One message from the ROUTER: [identity, (empty,) payload]. */
 void server_handle_command(struct daemon *d)
 {
     zmq_msg_t f[MAX_FRAMES];
@@ -256,8 +273,8 @@ void server_handle_command(struct daemon *d)
     }
     if (nf == 0)
         return;
-    d->requests++;
     struct request r = {0};
+    r.sock = d->cmd;
     r.received_ns = fesla_now_ns();
     r.ident_len = zmq_msg_size(&f[0]) < sizeof r.ident ? zmq_msg_size(&f[0]) : sizeof r.ident;
     memcpy(r.ident, zmq_msg_data(&f[0]), r.ident_len);
@@ -273,70 +290,13 @@ void server_handle_command(struct daemon *d)
         r.role = uid && !strcmp(uid, "operator") ? ROLE_OPERATOR : ROLE_OBSERVER;
     }
     if (payloads != 1) {
+        d->requests++;
         d->bad_requests++;
-        reply_error(d, &r, "bad_request", NULL,
+        reply_error(&r, "bad_request", NULL,
                     "a request is one frame of JSON (got %d frames after the envelope)", payloads);
-        goto out;
+    } else {
+        api_request(d, &r, zmq_msg_data(&f[first]), zmq_msg_size(&f[first]));
     }
-    size_t len = zmq_msg_size(&f[first]);
-    const char *data = zmq_msg_data(&f[first]);
-    if ((int64_t)len > d->cfg.daemon.max_request_bytes) {
-        d->bad_requests++;
-        reply_error(d, &r, "bad_request", NULL,
-                    "request of %zu bytes exceeds the limit of %lld bytes ([daemon] "
-                    "max_request_bytes)",
-                    len, (long long)d->cfg.daemon.max_request_bytes);
-        goto out;
-    }
-    json_error_t je;
-    r.root = json_loadb(data, len, 0, &je);
-    if (!r.root) {
-        char ex[200];
-        excerpt(data, len, ex, sizeof ex);
-        d->bad_requests++;
-        reply_error(d, &r, "bad_request", NULL, "not JSON: %s at byte %d (got \"%s\")", je.text,
-                    je.position, ex);
-        goto out;
-    }
-    if (!json_is_object(r.root)) {
-        d->bad_requests++;
-        reply_error(d, &r, "bad_request", NULL, "a request must be a JSON object");
-        goto out;
-    }
-    json_t *id = json_object_get(r.root, "id");
-    r.id = json_incref(id);
-    json_t *cmd = json_object_get(r.root, "cmd");
-    if (!json_is_string(cmd)) {
-        d->bad_requests++;
-        reply_error(d, &r, "bad_request", "cmd", cmd ? "cmd: must be a string" : "cmd: missing");
-        goto out;
-    }
-    r.cmd = json_string_value(cmd);
-    json_t *args = json_object_get(r.root, "args");
-    if (args && !json_is_object(args) && !json_is_null(args)) {
-        reply_error(d, &r, "invalid_argument", "args", "args: must be an object");
-        goto out;
-    }
-    const char *key;
-    json_t *v;
-    json_object_foreach(r.root, key, v) /* a misspelt member is a client bug worth naming */
-    {
-        (void)v;
-        if (strcmp(key, "id") && strcmp(key, "cmd") && strcmp(key, "args")) {
-            d->bad_requests++;
-            reply_error(d, &r, "bad_request", key,
-                        "%s: unknown member of a request (known: id, cmd, args)", key);
-            goto out;
-        }
-    }
-    if (!args || json_is_null(args)) {
-        json_object_set_new(r.root, "args", json_object());
-        args = json_object_get(r.root, "args");
-    }
-    r.args = args;
-    api_dispatch(d, &r);
-out:
-    request_release(&r);
     for (int i = 0; i < nf; i++)
         zmq_msg_close(&f[i]);
 }

@@ -2,12 +2,17 @@
  * the timeline of motion and cuts it forwards to the writer, the events it files, progress
  * (`acquire` events once a second) and previews (`frame` events), and the end of a run.
  *
+ * It hears of moves and cuts as a job listener and of every event as a bus listener, and
+ * passes them to the writer thread over an inproc PAIR (acquire.h); nothing calls it by name
+ * but the protocol, through session.h. Its state is struct session. Control thread.
+ *
  * Run files live inside [daemon] data_dir: a relative path is taken from there (directories
  * created as needed), an absolute one must lie inside it unless allow_any_path, `..` is
  * refused, and an existing file is never replaced unless the request says overwrite.
  */
-#include "feslad.h"
+#include "session.h"
 
+#include "feslad.h"
 #include "fesla-driver-util.h"
 #include "log.h"
 
@@ -26,6 +31,20 @@
 #include <zmq.h>
 
 #define ACQ_EP "inproc://fesla-writer"
+
+struct session {
+    struct acquisition *acq;   /* the running one, NULL if none */
+    void *sock;                /* the control thread's end of the PAIR to the writer */
+    uint64_t stop_token;       /* a PENDING_STOP waiting for the file to close, 0 if none */
+    char path[4096];
+    int64_t next_progress, last_bytes, last_t;
+    double mb_s;
+    struct job_listener listener; /* moves and cuts, for the timeline and the record */
+};
+
+static const struct subsystem session_subsystem;
+
+static struct session *state(struct daemon *d) { return subsystem_state(d, &session_subsystem); }
 
 static int mkdirs(const char *dir)
 {
@@ -53,29 +72,29 @@ static int resolve_path(struct daemon *d, const struct request *r, const char *g
 {
     json_t *v = json_object_get(r->args, "path");
     if (!*given || strlen(given) > 3000)
-        return api_bad_arg(d, r, "path", v, "must be a file name of 1 to 3000 characters");
+        return arg_bad(r, "path", v, "must be a file name of 1 to 3000 characters");
     for (const char *c = given; *c; c++)
         if ((unsigned char)*c < 0x20)
-            return api_bad_arg(d, r, "path", v, "contains control characters");
+            return arg_bad(r, "path", v, "contains control characters");
     char tmp[4096];
     snprintf(tmp, sizeof tmp, "/%s/", given);
     if (strstr(tmp, "/../") || strstr(tmp, "/./"))
-        return api_bad_arg(d, r, "path", v, "may not contain . or .. components");
+        return arg_bad(r, "path", v, "may not contain . or .. components");
     const char *root = d->cfg.daemon.data_dir;
     if (mkdirs(root)) {
-        reply_error(d, r, "device_error", "path", "data_dir %s: cannot create: %s", root, strerror(errno));
+        reply_error(r, "device_error", "path", "data_dir %s: cannot create: %s", root, strerror(errno));
         return -1;
     }
     char rootreal[PATH_MAX];
     if (!realpath(root, rootreal)) {
-        reply_error(d, r, "device_error", "path", "data_dir %s: %s", root, strerror(errno));
+        reply_error(r, "device_error", "path", "data_dir %s: %s", root, strerror(errno));
         return -1;
     }
     char full[8192];
     if (given[0] == '/')
         snprintf(full, sizeof full, "%s", given);
     else if (snprintf(full, sizeof full, "%s/%s", rootreal, given) >= (int)sizeof full)
-        return api_bad_arg(d, r, "path", v, "is too long");
+        return arg_bad(r, "path", v, "is too long");
     int ext = has_suffix(full, ops->extension) ||
               (ops == &store_hdf5 && (has_suffix(full, ".hdf5") || has_suffix(full, ".hdf"))) ||
               (ops == &store_tiff && has_suffix(full, ".ome.tiff"));
@@ -89,25 +108,25 @@ static int resolve_path(struct daemon *d, const struct request *r, const char *g
     size_t rl = strlen(rootreal);
     int inside = !strncmp(dir, rootreal, rl) && (dir[rl] == 0 || dir[rl] == '/');
     if (inside && mkdirs(dir[0] ? dir : "/")) {
-        reply_error(d, r, "device_error", "path", "path: cannot create %s: %s", dir, strerror(errno));
+        reply_error(r, "device_error", "path", "path: cannot create %s: %s", dir, strerror(errno));
         return -1;
     }
     char dirreal[PATH_MAX];
     if (!realpath(dir[0] ? dir : "/", dirreal))
-        return api_bad_arg(d, r, "path", v, "its directory does not exist");
+        return arg_bad(r, "path", v, "its directory does not exist");
     inside = !strncmp(dirreal, rootreal, rl) && (dirreal[rl] == 0 || dirreal[rl] == '/');
     if (!inside && !d->cfg.daemon.allow_any_path) {
         char p[300];
         snprintf(p, sizeof p, "must lie inside data_dir %s ([daemon] allow_any_path to allow more)",
                  rootreal);
-        return api_bad_arg(d, r, "path", v, p);
+        return arg_bad(r, "path", v, p);
     }
     if (snprintf(out, n, "%s/%s", dirreal, slash + 1) >= (int)n)
-        return api_bad_arg(d, r, "path", v, "is too long");
+        return arg_bad(r, "path", v, "is too long");
     struct stat st;
     if (stat(out, &st) == 0) {
         if (!overwrite)
-            return api_bad_arg(d, r, "path", v, "exists (pass overwrite: true to replace it)");
+            return arg_bad(r, "path", v, "exists (pass overwrite: true to replace it)");
         if (r->dry)
             return 0;
         unlink(out);
@@ -124,309 +143,345 @@ static int resolve_path(struct daemon *d, const struct request *r, const char *g
     return 0;
 }
 
-void cmd_acquire_start(struct daemon *d, struct request *r)
+/* ---- acquire.start ------------------------------------------------------------------------- */
+
+struct start_args {
+    const char *path;
+    int format;
+    int64_t frames, binning, ring_frames, compression_level;
+    double duration_s, exposure_ms, interval_s, em_gain, preview_hz;
+    double roi[4];
+    int overflow, overwrite, compression;
+};
+
+static const char *const FORMATS[] = {"hdf5", "ome-tiff", NULL};
+static const char *const OVERFLOW[] = {"drop", "block", NULL};
+static const char *const COMPRESSION[] = {"none", "gzip", NULL};
+
+#define A(f) offsetof(struct start_args, f)
+enum { SPEC_FORMAT = 1, SPEC_EXPOSURE = 4, SPEC_ROI = 6, SPEC_EM_GAIN = 8 };
+static const struct arg_spec start_spec[] = {
+    {"path", ARG_STRING, A(path), 0, 0, NULL, 0, 1, "required: a file name (inside data_dir)"},
+    {"format", ARG_CHOICE, A(format), 0, 0, FORMATS, 0, 0, "must be \"hdf5\" or \"ome-tiff\""},
+    {"frames", ARG_INTEGER, A(frames), 1, 1e9, NULL, 0, 0, NULL},
+    {"duration_s", ARG_NUMBER, A(duration_s), 1e-3, 1e7, NULL, 0, 0, NULL},
+    {"exposure_ms", ARG_NUMBER, A(exposure_ms), 0, 1e6, NULL, 0, 0, NULL},
+    {"interval_s", ARG_NUMBER, A(interval_s), 1e-4, 1e5, NULL, 0, 0, NULL},
+    {"roi", ARG_VECTOR, A(roi), 0, 0, NULL, 4, 0, NULL},
+    {"binning", ARG_INTEGER, A(binning), 1, 64, NULL, 0, 0, NULL},
+    {"em_gain", ARG_NUMBER, A(em_gain), 1, 1e5, NULL, 0, 0, NULL},
+    {"overflow", ARG_CHOICE, A(overflow), 0, 0, OVERFLOW, 0, 0,
+     "must be \"drop\" (never block the camera) or \"block\""},
+    {"preview_hz", ARG_NUMBER, A(preview_hz), 0, 30, NULL, 0, 0, NULL},
+    {"overwrite", ARG_BOOL, A(overwrite), 0, 0, NULL, 0, 0, NULL},
+    {"ring_frames", ARG_INTEGER, A(ring_frames), 2, 100000, NULL, 0, 0, NULL},
+    {"compression", ARG_CHOICE, A(compression), 0, 0, COMPRESSION, 0, 0,
+     "must be \"none\" or \"gzip\" (lossless deflate)"},
+    {"compression_level", ARG_INTEGER, A(compression_level), 1, 9, NULL, 0, 0, NULL},
+    {NULL, 0, 0, 0, 0, NULL, 0, 0, NULL},
+};
+#undef A
+
+/* The arguments into the camera's settings and the run's; -1 after replying. */
+static int parse_start(struct daemon *d, const struct request *r, struct acq_args *a,
+                       int *overwrite, int *deflate)
 {
-    static const char *const known[] = {"path", "format", "frames", "duration_s", "interval_s",
-                                        "exposure_ms", "roi", "binning", "em_gain", "overflow",
-                                        "preview_hz", "overwrite", "ring_frames", "compression",
-                                        "compression_level", NULL};
-    if (api_need_operator(d, r) || api_known_args(d, r, known))
-        return;
-    if (!d->in.camera) {
-        reply_error(d, r, "device_error", NULL, "acquire.start: no [camera] is configured");
-        return;
-    }
-    if (d->acq && !r->dry) {
-        reply_error(d, r, "busy", NULL, "acquire.start: an acquisition is running (%s)", d->acq_path);
-        return;
-    }
-    if (d->fault && !r->dry) {
-        reply_error(d, r, "fault", NULL, "acquire.start: refused in fault (%s)", d->fault_msg);
-        return;
-    }
-    json_t *jp = json_object_get(r->args, "path"), *jf = json_object_get(r->args, "format");
-    if (!json_is_string(jp)) {
-        api_bad_arg(d, r, "path", jp, "required: a file name (inside data_dir)");
-        return;
-    }
-    const char *path = json_string_value(jp);
-    const struct store_ops *ops = has_suffix(path, ".ome.tif") || has_suffix(path, ".ome.tiff")
-                                      ? &store_tiff
-                                      : &store_hdf5;
-    if (jf) {
-        if (json_is_string(jf) && !strcmp(json_string_value(jf), "hdf5"))
-            ops = &store_hdf5;
-        else if (json_is_string(jf) && !strcmp(json_string_value(jf), "ome-tiff"))
-            ops = &store_tiff;
-        else {
-            api_bad_arg(d, r, "format", jf, "must be \"hdf5\" or \"ome-tiff\"");
-            return;
-        }
-    }
     const struct fesla_camera_info *ci = &d->in.camera_info;
-    struct acq_args a = {.ops = ops, .drop = 1, .preview_hz = 2};
-    a.cam.exposure_s = 0.05;
-    a.cam.interval_s = 0.1;
-    a.cam.roi[2] = ci->sensor_width, a.cam.roi[3] = ci->sensor_height;
-    a.cam.binning = 1;
-    a.cam.em_gain = 1;
-    a.cam.trigger = FESLA_TRIGGER_INTERNAL;
-    double frames = 0, exp_ms = 50, interval = 0.1, bin = 1, ring = 0, level = 1;
-    int overwrite = 0;
-    if (api_get_number(d, r, r->args, "frames", "frames", &frames, 0, 1, 1e9) < 0 ||
-        api_get_number(d, r, r->args, "duration_s", "duration_s", &a.duration_s, 0, 1e-3, 1e7) < 0 ||
-        api_get_number(d, r, r->args, "exposure_ms", "exposure_ms", &exp_ms, 0,
-                       ci->min_exposure_s * 1e3, 1e6) < 0 ||
-        api_get_number(d, r, r->args, "interval_s", "interval_s", &interval, 0, 1e-4, 1e5) < 0 ||
-        api_get_number(d, r, r->args, "binning", "binning", &bin, 0, 1, 64) < 0 ||
-        api_get_number(d, r, r->args, "em_gain", "em_gain", &a.cam.em_gain, 0, 1,
-                       ci->max_em_gain) < 0 ||
-        api_get_number(d, r, r->args, "preview_hz", "preview_hz", &a.preview_hz, 0, 0, 30) < 0 ||
-        api_get_number(d, r, r->args, "ring_frames", "ring_frames", &ring, 0, 2, 100000) < 0 ||
-        api_get_number(d, r, r->args, "compression_level", "compression_level", &level, 0, 1, 9) < 0 ||
-        api_get_bool(d, r, "overwrite", &overwrite) < 0)
-        return;
-    if (frames != floor(frames) || bin != floor(bin) || ring != floor(ring)) {
-        const char *f = frames != floor(frames) ? "frames" : bin != floor(bin) ? "binning" : "ring_frames";
-        api_bad_arg(d, r, f, json_object_get(r->args, f), "must be a whole number");
-        return;
-    }
-    a.frames = (int64_t)frames;
-    a.cam.exposure_s = exp_ms * 1e-3;
-    a.cam.interval_s = interval;
-    a.cam.binning = (int)bin;
-    json_t *jr = json_object_get(r->args, "roi");
-    if (jr) {
-        double roi[4];
-        if (api_get_vector(d, r, jr, "roi", roi, 4))
-            return;
-        for (int k = 0; k < 4; k++)
-            a.cam.roi[k] = (int)roi[k];
-        if (roi[0] < 0 || roi[1] < 0 || roi[2] < 1 || roi[3] < 1 ||
-            roi[0] + roi[2] > ci->sensor_width || roi[1] + roi[3] > ci->sensor_height) {
+    struct start_args s = {.exposure_ms = 50, .interval_s = 0.1, .binning = 1, .em_gain = 1,
+                           .preview_hz = 2, .compression_level = 1};
+    s.roi[2] = ci->sensor_width, s.roi[3] = ci->sensor_height;
+    struct arg_spec spec[sizeof start_spec / sizeof start_spec[0]];
+    memcpy(spec, start_spec, sizeof spec);
+    spec[SPEC_EXPOSURE].lo = ci->min_exposure_s * 1e3; /* the camera's own limits */
+    spec[SPEC_EM_GAIN].hi = ci->max_em_gain;
+    uint64_t given;
+    if (args_parse(r, spec, &s, &given))
+        return -1;
+    a->ops = given & (1u << SPEC_FORMAT) ? (s.format ? &store_tiff : &store_hdf5)
+             : has_suffix(s.path, ".ome.tif") || has_suffix(s.path, ".ome.tiff") ? &store_tiff
+                                                                                  : &store_hdf5;
+    if (given & (1u << SPEC_ROI)) {
+        json_t *jr = json_object_get(r->args, "roi");
+        if (s.roi[0] < 0 || s.roi[1] < 0 || s.roi[2] < 1 || s.roi[3] < 1 ||
+            s.roi[0] + s.roi[2] > ci->sensor_width || s.roi[1] + s.roi[3] > ci->sensor_height) {
             char p[96];
             snprintf(p, sizeof p, "must be [x, y, width, height] on the %dx%d sensor",
                      ci->sensor_width, ci->sensor_height);
-            api_bad_arg(d, r, "roi", jr, p);
-            return;
+            return arg_bad(r, "roi", jr, p);
         }
     }
-    int deflate = 0;
-    json_t *jz = json_object_get(r->args, "compression");
-    if (jz) {
-        if (!json_is_string(jz) || (strcmp(json_string_value(jz), "none") && strcmp(json_string_value(jz), "gzip"))) {
-            api_bad_arg(d, r, "compression", jz, "must be \"none\" or \"gzip\" (lossless deflate)");
-            return;
-        }
-        deflate = strcmp(json_string_value(jz), "gzip") ? 0 : (int)level;
-    }
-    json_t *jo = json_object_get(r->args, "overflow");
-    if (jo) {
-        if (!json_is_string(jo) || (strcmp(json_string_value(jo), "drop") && strcmp(json_string_value(jo), "block"))) {
-            api_bad_arg(d, r, "overflow", jo, "must be \"drop\" (never block the camera) or \"block\"");
-            return;
-        }
-        a.drop = !strcmp(json_string_value(jo), "drop");
-    }
-    int w = a.cam.roi[2] / a.cam.binning, h = a.cam.roi[3] / a.cam.binning;
-    if (w < 1 || h < 1) {
-        api_bad_arg(d, r, "binning", json_object_get(r->args, "binning"), "leaves no pixel of the ROI");
-        return;
-    }
-    size_t frame_bytes = (size_t)w * h * 2;
-    /* a second of frames, at least 16, at most 512 MB */
-    int want = ring > 0 ? (int)ring : (int)fmax(16, ceil(1.0 / a.cam.interval_s));
+    a->frames = s.frames;
+    a->duration_s = s.duration_s;
+    a->drop = s.overflow == 0;
+    a->preview_hz = s.preview_hz;
+    a->ring_frames = (int)s.ring_frames;
+    a->cam = (struct fesla_camera_settings){s.exposure_ms * 1e-3, s.interval_s,
+                                            {(int)s.roi[0], (int)s.roi[1], (int)s.roi[2], (int)s.roi[3]},
+                                            (int)s.binning, s.em_gain, FESLA_TRIGGER_INTERNAL};
+    *overwrite = s.overwrite;
+    *deflate = s.compression ? (int)s.compression_level : 0;
+    if (a->cam.roi[2] / a->cam.binning < 1 || a->cam.roi[3] / a->cam.binning < 1)
+        return arg_bad(r, "binning", json_object_get(r->args, "binning"), "leaves no pixel of the ROI");
+    /* the ring: a second of frames, at least 16, at most 512 MB */
+    size_t frame_bytes = (size_t)(a->cam.roi[2] / a->cam.binning) * (a->cam.roi[3] / a->cam.binning) * 2;
+    int want = a->ring_frames > 0 ? a->ring_frames : (int)fmax(16, ceil(1.0 / a->cam.interval_s));
     if ((double)want * frame_bytes > 512e6)
         want = (int)fmax(2, 512e6 / frame_bytes);
-    a.ring_frames = want;
-    if (resolve_path(d, r, path, ops, overwrite, a.path, sizeof a.path))
-        return;
-    if (r->dry) {
-        reply_ok(d, r, json_pack("{sssssisisIsfsf}", "path", a.path, "format", ops->name, "width",
-                                 w, "height", h, "frames_expected",
-                                 (json_int_t)(a.frames ? a.frames
-                                                       : a.duration_s > 0 ? (int64_t)ceil(a.duration_s / a.cam.interval_s)
-                                                                          : 0),
-                                 "interval_s", a.cam.interval_s, "duration_s",
-                                 a.frames ? a.frames * a.cam.interval_s : a.duration_s));
-        return;
-    }
+    a->ring_frames = want;
+    return resolve_path(d, r, s.path, a->ops, *overwrite, a->path, sizeof a->path);
+}
+
+static int64_t frames_expected(const struct acq_args *a)
+{
+    if (a->frames)
+        return a->frames;
+    return a->duration_s > 0 ? (int64_t)ceil(a->duration_s / a->cam.interval_s) : 0;
+}
+
+/* What the run file says about itself, and the acquisition's threads started. */
+static int start_run(struct daemon *d, struct session *ss, const struct acq_args *a, int deflate,
+                     char *err, size_t n)
+{
+    const struct fesla_camera_info *ci = &d->in.camera_info;
+    int w = a->cam.roi[2] / a->cam.binning, h = a->cam.roi[3] / a->cam.binning;
     json_t *jc = config_to_json(&d->cfg), *jk = calibration_to_json(&d->cal);
     char *config = json_dumps(jc, JSON_COMPACT), *calib = json_dumps(jk, JSON_COMPACT);
     json_decref(jc);
     json_decref(jk);
-    struct store_info info = {w, h, {a.cam.roi[0], a.cam.roi[1], a.cam.roi[2], a.cam.roi[3]},
-                              a.cam.binning, ci->pixel_um * a.cam.binning, a.cam.exposure_s,
-                              a.cam.interval_s, a.cam.em_gain, a.frames, deflate, FESLA_VERSION,
-                              config, calib};
-    if (!info.frames_expected && a.duration_s > 0)
-        info.frames_expected = (int64_t)ceil(a.duration_s / a.cam.interval_s);
+    struct store_info info = {w, h, {a->cam.roi[0], a->cam.roi[1], a->cam.roi[2], a->cam.roi[3]},
+                              a->cam.binning, ci->pixel_um * a->cam.binning, a->cam.exposure_s,
+                              a->cam.interval_s, a->cam.em_gain, frames_expected(a), deflate,
+                              FESLA_VERSION, config, calib};
     struct acquisition *q = calloc(1, sizeof *q);
-    char err[640] = "";
-    if (!d->acq_sock) {
-        d->acq_sock = zmq_socket(d->zctx, ZMQ_PAIR);
-        zmq_bind(d->acq_sock, ACQ_EP);
-    }
-    int rc = q ? acquisition_start(q, d->zctx, ACQ_EP, &d->in, &a, &info, err, sizeof err) : -1;
+    int rc = q ? acquisition_start(q, d->zctx, ACQ_EP, &d->in, a, &info, err, n) : -1;
+    if (!q)
+        snprintf(err, n, "out of memory");
     free(config);
     free(calib);
     if (rc) {
         free(q);
-        reply_error(d, r, strstr(err, "camera:") ? "invalid_argument" : "device_error", NULL,
-                    "acquire.start: %s", q ? err : "out of memory");
+        return -1;
+    }
+    ss->acq = q;
+    snprintf(ss->path, sizeof ss->path, "%s", a->path);
+    ss->next_progress = fesla_now_ns() + 1000000000LL;
+    ss->last_bytes = 0;
+    ss->last_t = fesla_now_ns();
+    ss->mb_s = 0;
+    return 0;
+}
+
+static json_t *start_result(const struct acq_args *a)
+{
+    int w = a->cam.roi[2] / a->cam.binning, h = a->cam.roi[3] / a->cam.binning;
+    return json_pack("{sssssisisIsfsf}", "path", a->path, "format", a->ops->name, "width", w,
+                     "height", h, "frames_expected", (json_int_t)frames_expected(a),
+                     "interval_s", a->cam.interval_s, "duration_s",
+                     a->frames ? a->frames * a->cam.interval_s : a->duration_s);
+}
+
+static void cmd_acquire_start(struct daemon *d, struct request *r)
+{
+    struct session *ss = state(d);
+    if (!d->in.camera) {
+        reply_error(r, "device_error", NULL, "acquire.start: no [camera] is configured");
         return;
     }
-    d->acq = q;
-    snprintf(d->acq_path, sizeof d->acq_path, "%s", a.path);
-    d->acq_next_progress = fesla_now_ns() + 1000000000LL;
-    d->acq_last_bytes = 0;
-    d->acq_last_t = fesla_now_ns();
-    d->acq_mb_s = 0;
-    log_info("acquiring %dx%d frames every %.3g s to %s (%s)", w, h, a.cam.interval_s, a.path,
-             ops->name);
-    json_t *res = json_pack("{sssssisisIsfsfsi}", "path", a.path, "format", ops->name, "width", w,
-                            "height", h, "frames_expected", (json_int_t)info.frames_expected,
-                            "interval_s", a.cam.interval_s, "exposure_s", a.cam.exposure_s,
-                            "ring_frames", a.ring_frames);
+    if (ss->acq && !r->dry) {
+        reply_error(r, "busy", NULL, "acquire.start: an acquisition is running (%s)", ss->path);
+        return;
+    }
+    if (d->sup.fault && !r->dry) {
+        reply_error(r, "fault", NULL, "acquire.start: refused in fault (%s)", d->sup.fault_msg);
+        return;
+    }
+    struct acq_args a = {0};
+    int overwrite = 0, deflate = 0;
+    if (parse_start(d, r, &a, &overwrite, &deflate))
+        return;
+    json_t *res = start_result(&a);
+    if (r->dry) {
+        reply_ok(r, res);
+        return;
+    }
+    char err[640] = "";
+    if (start_run(d, ss, &a, deflate, err, sizeof err)) {
+        json_decref(res);
+        reply_error(r, strstr(err, "camera:") ? "invalid_argument" : "device_error", NULL,
+                    "acquire.start: %s", err);
+        return;
+    }
+    log_info("acquiring %dx%d frames every %.3g s to %s (%s)", a.cam.roi[2] / a.cam.binning,
+             a.cam.roi[3] / a.cam.binning, a.cam.interval_s, a.path, a.ops->name);
+    json_object_del(res, "duration_s");
+    json_object_set_new(res, "exposure_s", json_real(a.cam.exposure_s));
+    json_object_set_new(res, "ring_frames", json_integer(a.ring_frames));
     publish(d, "acquire", json_pack("{sssssO}", "state", "started", "path", a.path, "settings", res));
-    reply_ok(d, r, res);
+    reply_ok(r, res);
     supervisor_publish_state(d, NULL);
 }
 
-static json_t *progress(struct daemon *d, const char *state)
+/* ---- progress, previews and the end of a run ------------------------------------------------ */
+
+static json_t *progress(struct session *ss, const char *state)
 {
-    struct acquisition *q = d->acq;
-    int64_t t0 = atomic_load(&(q)->t_start_ns);
-    return json_pack("{sssssIsIsIsIsfsfsI}", "state", state, "path", d->acq_path, "frames",
-                     (json_int_t)atomic_load(&(q)->frames_written),
-                     "frames_read", (json_int_t)atomic_load(&(q)->frames_read),
-                     "drops", (json_int_t)(atomic_load(&(q)->drops_ring) +
-                                           atomic_load(&(q)->drops_device)),
-                     "drops_writer", (json_int_t)atomic_load(&(q)->drops_ring),
-                     "mb_s", d->acq_mb_s, "elapsed_s", t0 ? (fesla_now_ns() - t0) * 1e-9 : 0.0,
-                     "bytes", (json_int_t)atomic_load(&(q)->bytes_written));
+    struct acquisition *q = ss->acq;
+    int64_t t0 = atomic_load(&q->t_start_ns);
+    return json_pack("{sssssIsIsIsIsfsfsI}", "state", state, "path", ss->path, "frames",
+                     (json_int_t)atomic_load(&q->frames_written),
+                     "frames_read", (json_int_t)atomic_load(&q->frames_read),
+                     "drops", (json_int_t)(atomic_load(&q->drops_ring) +
+                                           atomic_load(&q->drops_device)),
+                     "drops_writer", (json_int_t)atomic_load(&q->drops_ring),
+                     "mb_s", ss->mb_s, "elapsed_s", t0 ? (fesla_now_ns() - t0) * 1e-9 : 0.0,
+                     "bytes", (json_int_t)atomic_load(&q->bytes_written));
 }
 
-json_t *session_status(struct daemon *d)
+/* A preview as text: uint16 little-endian in base64, built by hand, so that a preview costs
+ * the control thread next to nothing. */
+static void publish_preview(struct daemon *d, const struct acq_msg *m)
 {
-    return d->acq ? progress(d, "running") : json_null();
+    size_t nb = (size_t)m->width * m->height * 2, k = 0;
+    char *ev = malloc((nb + 2) / 3 * 4 + 256);
+    static const char T[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    const unsigned char *p = (const unsigned char *)m->pixels;
+    if (!ev)
+        return;
+    k = (size_t)sprintf(ev,
+                        "{\"index\":%llu,\"t_camera_s\":%.6f,\"width\":%d,\"height\":%d,"
+                        "\"step\":%d,\"encoding\":\"uint16le-base64\",\"seq\":%llu,"
+                        "\"t\":%.6f,\"data\":\"",
+                        (unsigned long long)m->index, m->t_camera_s, m->width, m->height, m->step,
+                        (unsigned long long)bus_next_seq(&d->bus), wall_ns() * 1e-9);
+    for (size_t i = 0; i < nb; i += 3) {
+        unsigned v = p[i] << 16 | (i + 1 < nb ? p[i + 1] << 8 : 0) | (i + 2 < nb ? p[i + 2] : 0);
+        ev[k++] = T[v >> 18 & 63];
+        ev[k++] = T[v >> 12 & 63];
+        ev[k++] = i + 1 < nb ? T[v >> 6 & 63] : '=';
+        ev[k++] = i + 2 < nb ? T[v & 63] : '=';
+    }
+    memcpy(ev + k, "\"}", 3);
+    bus_publish_text(&d->bus, "frame", ev, k + 2);
+    free(ev);
 }
 
-static void finish(struct daemon *d)
+/* What the writer sends back: previews. */
+static void on_writer(struct daemon *d, void *ctx)
 {
-    struct acquisition *q = d->acq;
+    struct session *ss = ctx;
+    struct acq_msg *m;
+    while (zmq_recv(ss->sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m) {
+        if (m->type == ACQ_PREVIEW)
+            publish_preview(d, m);
+        acq_msg_free(m);
+    }
+}
+
+static void finish(struct daemon *d, struct session *ss)
+{
+    struct acquisition *q = ss->acq;
     acquisition_join(q);
-    session_on_writer(d); /* the last previews */
+    on_writer(d, ss); /* the last previews */
     int failed = atomic_load(&q->failed);
-    json_t *ev = progress(d, failed ? "failed" : "done");
+    json_t *ev = progress(ss, failed ? "failed" : "done");
     json_object_set_new(ev, "file_bytes", json_integer(q->file_bytes));
     json_object_set_new(ev, "drops_device", json_integer(atomic_load(&q->drops_device)));
     if (failed) {
         json_object_set_new(ev, "reason", json_string(q->error));
         log_error("acquisition stopped: %s (the file is closed and readable: %s)", q->error,
-                  d->acq_path);
+                  ss->path);
     } else {
         log_info("acquisition done: %lld frames, %lld dropped, %s",
                  (long long)atomic_load(&q->frames_written),
                  (long long)(atomic_load(&q->drops_ring) + atomic_load(&q->drops_device)),
-                 d->acq_path);
+                 ss->path);
     }
-    d->acq = NULL;
+    ss->acq = NULL;
     free(q);
-    if (d->acq_stop) {
-        reply_ok(d, &d->acq_stop->req, json_deep_copy(ev));
-        pending_drop(d, d->acq_stop);
-        d->acq_stop = NULL;
+    struct pending *p = ss->stop_token ? pending_find(&d->pending, ss->stop_token) : NULL;
+    if (p) {
+        reply_ok(&p->req, json_deep_copy(ev));
+        pending_drop(&d->pending, p);
     }
+    ss->stop_token = 0;
     publish(d, "acquire", ev);
     supervisor_publish_state(d, NULL);
 }
 
-void session_tick(struct daemon *d)
+static void session_tick(struct daemon *d, void *st)
 {
-    if (!d->acq)
+    struct session *ss = st;
+    if (!ss->acq)
         return;
-    if (atomic_load(&d->acq->writer_done)) {
-        finish(d);
+    if (atomic_load(&ss->acq->writer_done)) {
+        finish(d, ss);
         return;
     }
     int64_t now = fesla_now_ns();
-    if (now >= d->acq_next_progress) {
-        int64_t b = atomic_load(&d->acq->bytes_written);
-        d->acq_mb_s = (b - d->acq_last_bytes) / ((now - d->acq_last_t) * 1e-9) / 1e6;
-        d->acq_last_bytes = b, d->acq_last_t = now;
-        d->acq_next_progress = now + 1000000000LL;
-        publish(d, "acquire", progress(d, "running"));
+    if (now >= ss->next_progress) {
+        int64_t b = atomic_load(&ss->acq->bytes_written);
+        ss->mb_s = (b - ss->last_bytes) / ((now - ss->last_t) * 1e-9) / 1e6;
+        ss->last_bytes = b, ss->last_t = now;
+        ss->next_progress = now + 1000000000LL;
+        publish(d, "acquire", progress(ss, "running"));
     }
 }
 
-void cmd_acquire_stop(struct daemon *d, struct request *r)
+static void cmd_acquire_stop(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
-    if (api_need_operator(d, r) || api_known_args(d, r, known))
+    struct session *ss = state(d);
+    if (arg_known(r, known))
         return;
-    if (!d->acq) {
-        reply_ok(d, r, json_pack("{sbss}", "stopped", 0, "message", "no acquisition is running"));
-        return;
-    }
-    if (d->acq_stop) {
-        reply_error(d, r, "busy", NULL, "acquire.stop: already stopping");
+    if (!ss->acq) {
+        reply_ok(r, json_pack("{sbss}", "stopped", 0, "message", "no acquisition is running"));
         return;
     }
-    d->acq_stop = calloc(1, sizeof *d->acq_stop);
-    if (!d->acq_stop) {
-        reply_error(d, r, "internal", NULL, "acquire.stop: out of memory");
+    if (ss->stop_token) {
+        reply_error(r, "busy", NULL, "acquire.stop: already stopping");
         return;
     }
-    request_keep(&d->acq_stop->req, r);
-    atomic_store(&d->acq->stop, 1); /* the reply comes when the file is closed */
+    struct pending *p = pending_new(&d->pending, r, PENDING_STOP);
+    if (!p) {
+        reply_error(r, "internal", NULL, "acquire.stop: out of memory");
+        return;
+    }
+    ss->stop_token = p->token;
+    atomic_store(&ss->acq->stop, 1); /* the reply comes when the file is closed */
 }
 
-void session_on_writer(struct daemon *d)
+int session_running(struct daemon *d)
 {
-    struct acq_msg *m;
-    while (d->acq_sock && zmq_recv(d->acq_sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m) {
-        if (m->type == ACQ_PREVIEW) {
-            /* uint16 little-endian, base64, built as text: a preview must cost the control
-             * thread next to nothing */
-            size_t nb = (size_t)m->width * m->height * 2, k = 0;
-            char *ev = malloc((nb + 2) / 3 * 4 + 256);
-            static const char T[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-            const unsigned char *p = (const unsigned char *)m->pixels;
-            if (ev) {
-                k = (size_t)sprintf(ev,
-                                    "{\"index\":%llu,\"t_camera_s\":%.6f,\"width\":%d,\"height\":%d,"
-                                    "\"step\":%d,\"encoding\":\"uint16le-base64\",\"seq\":%llu,"
-                                    "\"t\":%.6f,\"data\":\"",
-                                    (unsigned long long)m->index, m->t_camera_s, m->width,
-                                    m->height, m->step, (unsigned long long)++d->seq,
-                                    wall_ns() * 1e-9);
-                for (size_t i = 0; i < nb; i += 3) {
-                    unsigned v = p[i] << 16 | (i + 1 < nb ? p[i + 1] << 8 : 0) | (i + 2 < nb ? p[i + 2] : 0);
-                    ev[k++] = T[v >> 18 & 63];
-                    ev[k++] = T[v >> 12 & 63];
-                    ev[k++] = i + 1 < nb ? T[v >> 6 & 63] : '=';
-                    ev[k++] = i + 2 < nb ? T[v & 63] : '=';
-                }
-                memcpy(ev + k, "\"}", 3);
-                zmq_send(d->pub, "frame", 5, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-                zmq_send(d->pub, ev, k + 2, ZMQ_DONTWAIT);
-                free(ev);
-            }
-        }
-        acq_msg_free(m);
-    }
+    struct session *ss = state(d);
+    return ss && ss->acq;
 }
 
-static void to_writer(struct daemon *d, struct acq_msg *m)
+int64_t session_frames_written(struct daemon *d)
 {
-    if (!d->acq || zmq_send(d->acq_sock, &m, sizeof m, ZMQ_DONTWAIT) != (int)sizeof m)
+    struct session *ss = state(d);
+    return ss && ss->acq ? atomic_load(&ss->acq->frames_written) : 0;
+}
+
+void session_request_stop(struct daemon *d)
+{
+    struct session *ss = state(d);
+    if (ss && ss->acq)
+        atomic_store(&ss->acq->stop, 1);
+}
+
+/* ---- what the run file hears: events, moves and cuts ------------------------------------------ */
+
+static void to_writer(struct session *ss, struct acq_msg *m)
+{
+    if (!ss->acq || zmq_send(ss->sock, &m, sizeof m, ZMQ_DONTWAIT) != (int)sizeof m)
         acq_msg_free(m);
 }
 
-void session_event(struct daemon *d, const char *topic, const char *json)
+static void on_event(void *ctx, const char *topic, const json_t *ev, const char *text, size_t len)
 {
-    if (!d->acq || !strcmp(topic, "frame"))
+    (void)ev;
+    struct session *ss = ctx;
+    if (!ss->acq || !strcmp(topic, "frame"))
         return;
     struct acq_msg *m = calloc(1, sizeof *m);
     if (!m)
@@ -434,24 +489,13 @@ void session_event(struct daemon *d, const char *topic, const char *json)
     m->type = ACQ_EVENT;
     m->t_ns = wall_ns();
     snprintf(m->topic, sizeof m->topic, "%s", topic);
-    m->json = strdup(json);
-    to_writer(d, m);
+    m->json = strndup(text, len);
+    to_writer(ss, m);
 }
 
-void session_cut_started(struct daemon *d, struct job *j)
+/* The gate-on runs of a plan, for the frames' "beam on" flag. */
+static void gate_runs(struct acq_msg *m, const struct prepared *P)
 {
-    if (!d->acq)
-        return;
-    struct acq_msg *m = calloc(1, sizeof *m);
-    if (!m)
-        return;
-    m->type = ACQ_TIMELINE;
-    m->kind = SPAN_CUT;
-    m->id = j->cut_id;
-    m->t0_ns = j->t_start_ns;
-    m->t1_ns = INT64_MAX;
-    /* the gate-on runs of the plan, for the frames' "beam on" flag */
-    const struct prepared *P = j->prep;
     for (size_t i = 0; i < P->n;) {
         if (!(P->lines[i] & FESLA_LINE_GATE)) {
             i++;
@@ -469,25 +513,30 @@ void session_cut_started(struct daemon *d, struct job *j)
         m->nruns++;
         i = b;
     }
-    to_writer(d, m);
 }
 
-void session_cut_done(struct daemon *d, struct job *j)
+static void span(struct session *ss, int kind, uint32_t id, int64_t t0, int64_t t1,
+                 const struct prepared *P)
 {
-    if (!d->acq || !j->t_start_ns)
-        return;
     struct acq_msg *m = calloc(1, sizeof *m);
-    struct acq_msg *c = calloc(1, sizeof *c);
-    if (!m || !c) {
-        free(m), free(c);
+    if (!m)
         return;
-    }
     m->type = ACQ_TIMELINE;
-    m->kind = SPAN_CUT;
-    m->id = j->cut_id;
-    m->t1_ns = j->t_end_ns;
-    to_writer(d, m);
+    m->kind = kind;
+    m->id = id;
+    m->t0_ns = t0;
+    m->t1_ns = t1;
+    if (P)
+        gate_runs(m, P);
+    to_writer(ss, m);
+}
+
+static void file_cut(struct session *ss, const struct job *j)
+{
     static const char *status[] = {"running", "done", "aborted", "failed"};
+    struct acq_msg *c = calloc(1, sizeof *c);
+    if (!c)
+        return;
     c->type = ACQ_CUT;
     c->t0_ns = j->t_start_ns;
     c->t1_ns = j->t_end_ns;
@@ -497,39 +546,109 @@ void session_cut_done(struct daemon *d, struct job *j)
                                 j->measured.err_max_um, j->measured.coverage, NULL, j->ntrace};
     c->pattern = strdup(j->prep->pattern_json);
     c->reason = strdup(j->reason);
-    c->trace = j->trace; /* the job gives its trace to the record */
-    j->trace = NULL;
-    to_writer(d, c);
-}
-
-void session_move(struct daemon *d, struct job *j, int done)
-{
-    if (!d->acq)
-        return;
-    struct acq_msg *m = calloc(1, sizeof *m);
-    if (!m)
-        return;
-    m->type = ACQ_TIMELINE;
-    m->kind = SPAN_MOVE;
-    m->id = (uint32_t)j->token;
-    m->t0_ns = fesla_now_ns();
-    m->t1_ns = done ? fesla_now_ns() : INT64_MAX;
-    to_writer(d, m);
-}
-
-void session_shutdown(struct daemon *d)
-{
-    if (!d->acq)
-        return;
-    atomic_store(&d->acq->stop, 1);
-    int64_t until = fesla_now_ns() + 10000000000LL;
-    while (!atomic_load(&d->acq->writer_done) && fesla_now_ns() < until) {
-        struct timespec ts = {0, 5000000};
-        nanosleep(&ts, NULL);
-        session_on_writer(d);
-    }
-    if (atomic_load(&d->acq->writer_done))
-        finish(d);
+    if (j->ntrace && (c->trace = malloc(j->ntrace * sizeof *c->trace)))
+        memcpy(c->trace, j->trace, j->ntrace * sizeof *c->trace);
     else
-        log_error("the writer did not finish in 10 s; its file may need h5clear -s");
+        c->cut.ntrace = 0;
+    to_writer(ss, c);
 }
+
+static void job_submitted(void *ctx, struct daemon *d, const struct job *j)
+{
+    (void)d;
+    if (j->kind == JOB_MOVE)
+        span(ctx, SPAN_MOVE, (uint32_t)j->token, fesla_now_ns(), INT64_MAX, NULL);
+}
+
+static void job_started(void *ctx, struct daemon *d, const struct job *j)
+{
+    (void)d;
+    if (j->kind == JOB_CUT)
+        span(ctx, SPAN_CUT, j->cut_id, j->t_start_ns, INT64_MAX, j->prep);
+}
+
+static void job_finished(void *ctx, struct daemon *d, const struct job *j)
+{
+    (void)d;
+    if (j->kind == JOB_MOVE) {
+        span(ctx, SPAN_MOVE, (uint32_t)j->token, fesla_now_ns(), fesla_now_ns(), NULL);
+    } else if (j->kind == JOB_CUT && j->t_start_ns) {
+        span(ctx, SPAN_CUT, j->cut_id, 0, j->t_end_ns, NULL);
+        file_cut(ctx, j);
+    }
+}
+
+/* ---- the subsystem ------------------------------------------------------------------------- */
+
+static void session_status(struct daemon *d, void *st, json_t *o)
+{
+    (void)d;
+    struct session *ss = st;
+    json_object_set_new(o, "acquisition", ss->acq ? progress(ss, "running") : json_null());
+}
+
+static const char *session_state(struct daemon *d, void *st)
+{
+    (void)d;
+    return ((struct session *)st)->acq ? "acquiring" : NULL;
+}
+
+static int session_start(struct daemon *d, void **st, char *err, size_t n)
+{
+    struct session *ss = calloc(1, sizeof *ss);
+    if (!ss || !(ss->sock = zmq_socket(d->zctx, ZMQ_PAIR)) || zmq_bind(ss->sock, ACQ_EP)) {
+        snprintf(err, n, "acquisitions: cannot make the writer's socket");
+        if (ss && ss->sock)
+            zmq_close(ss->sock);
+        free(ss);
+        return -1;
+    }
+    daemon_watch(d, ss->sock, -1, on_writer, ss);
+    bus_listen(&d->bus, on_event, ss);
+    ss->listener = (struct job_listener){ss, job_submitted, job_started, job_finished};
+    jobs_listen(d, &ss->listener);
+    *st = ss;
+    return 0;
+}
+
+/* The daemon is stopping: the run file is closed with everything up to now. */
+static void session_stop(struct daemon *d, void *st)
+{
+    struct session *ss = st;
+    if (ss->acq) {
+        atomic_store(&ss->acq->stop, 1);
+        int64_t until = fesla_now_ns() + 10000000000LL;
+        while (!atomic_load(&ss->acq->writer_done) && fesla_now_ns() < until) {
+            struct timespec ts = {0, 5000000};
+            nanosleep(&ts, NULL);
+            on_writer(d, ss);
+        }
+        if (atomic_load(&ss->acq->writer_done))
+            finish(d, ss);
+        else
+            log_error("the writer did not finish in 10 s; its file may need h5clear -s");
+    }
+    jobs_unlisten(d, &ss->listener);
+    bus_unlisten(&d->bus, on_event, ss);
+    daemon_unwatch(d, ss->sock, -1);
+    zmq_close(ss->sock);
+    free(ss);
+}
+
+static const struct command commands[] = {
+    {"acquire.start", ROLE_OPERATOR, cmd_acquire_start}, /* stream frames to a run file */
+    {"acquire.stop", ROLE_OPERATOR, cmd_acquire_stop},   /* finish it (replies once it is closed) */
+    {NULL, 0, NULL},
+};
+
+static const struct subsystem session_subsystem = {
+    .name = "acquisitions",
+    .order = 30,
+    .commands = commands,
+    .start = session_start,
+    .tick = session_tick,
+    .status = session_status,
+    .state = session_state,
+    .stop = session_stop,
+};
+FESLAD_SUBSYSTEM(session_subsystem)

@@ -1,12 +1,13 @@
 /* supervisor.c — the safety rules of DESIGN §6 as they touch the control thread.
  *
  *  1. The beam reaches the sample only during a plan's gated samples, while armed, with no
- *     fault: a cut starts only armed and fault-free (api.c), the picker follows the stage's
+ *     fault: a cut starts only armed and fault-free (cuts.c), the picker follows the stage's
  *     gate line only while a cut runs (motion.c), and everything below stops it.
  *  2. Any fault, abort, lost device or exit closes the picker and the shutter first, then
  *     reports; a fault stays until fault.clear finds its cause gone.
  *  3. Arming expires: checked here every loop and by the executor itself.
  *  4. Dwell and following errors are caught by the executor from the stage's own record.
+ * Its state is struct supervisor (d->sup). Control thread.
  */
 #include "feslad.h"
 
@@ -16,36 +17,52 @@
 #include <stdio.h>
 #include <string.h>
 
-const char *supervisor_state(const struct daemon *d)
+const char *supervisor_state(struct daemon *d)
 {
-    if (d->fault)
+    if (d->sup.fault)
         return "fault";
-    if (d->job && d->job->kind == JOB_CUT)
+    if ((d->job && d->job->kind == JOB_CUT) || pending_of_kind(&d->pending, PENDING_CUT_PLAN))
         return "cutting";
-    for (const struct pending *p = d->pending; p; p = p->next)
-        if (p->kind == PENDING_CUT_PLAN)
-            return "cutting";
     if (d->job && d->job->kind == JOB_MOVE)
         return "moving";
-    return d->acq ? "acquiring" : "idle";
+    const char *s = subsystems_state(d);
+    return s ? s : "idle";
+}
+
+int supervisor_refuse_busy_or_fault(struct daemon *d, const struct request *r)
+{
+    if (d->sup.fault) {
+        reply_error(r, "fault", NULL, "%s: refused in fault (%s); fault.clear first", r->cmd,
+                    d->sup.fault_msg);
+        return -1;
+    }
+    if (jobs_busy(d)) {
+        reply_error(r, "busy", NULL, "%s: the instrument is %s", r->cmd, supervisor_state(d));
+        return -1;
+    }
+    if (!d->have_snap) {
+        reply_error(r, "busy", NULL, "%s: the instrument is still starting", r->cmd);
+        return -1;
+    }
+    return 0;
 }
 
 double supervisor_arm_remaining(const struct daemon *d)
 {
-    if (!d->armed_until_ns)
+    if (!d->sup.armed_until_ns)
         return 0;
-    double r = (d->armed_until_ns - fesla_now_ns()) * 1e-9;
+    double r = (d->sup.armed_until_ns - fesla_now_ns()) * 1e-9;
     return r > 0 ? r : 0;
 }
 
 void supervisor_publish_state(struct daemon *d, const char *reason)
 {
     const char *st = supervisor_state(d);
-    int armed = d->armed_until_ns != 0;
-    if (!reason && !strcmp(st, d->last_state) && armed == d->last_armed)
+    int armed = d->sup.armed_until_ns != 0;
+    if (!reason && !strcmp(st, d->sup.last_state) && armed == d->sup.last_armed)
         return;
-    snprintf(d->last_state, sizeof d->last_state, "%s", st);
-    d->last_armed = armed;
+    snprintf(d->sup.last_state, sizeof d->sup.last_state, "%s", st);
+    d->sup.last_armed = armed;
     json_t *ev = json_pack("{sssbsf}", "state", st, "armed", armed, "arm_remaining_s",
                            supervisor_arm_remaining(d));
     if (reason)
@@ -66,7 +83,7 @@ void supervisor_abort(struct daemon *d, int reason)
         if (d->job->kind == JOB_CUT || d->job->kind == JOB_MOVE)
             d->in.stage->ops->safe(d->in.stage);
     }
-    for (struct pending *p = d->pending; p; p = p->next)
+    for (struct pending *p = d->pending.head; p; p = p->next)
         if (p->kind == PENDING_CUT_PLAN)
             p->aborted = reason;
 }
@@ -75,13 +92,13 @@ void supervisor_fault(struct daemon *d, int code, const char *message)
 {
     supervisor_abort(d, ABORT_FAULT);
     atomic_store(&d->motion.fault, 1);
-    if (d->fault)
+    if (d->sup.fault)
         return; /* the first cause is the one to report */
-    d->fault = 1;
-    d->fault_code = code;
-    snprintf(d->fault_msg, sizeof d->fault_msg, "%s", message);
-    d->fault_t_unix_ns = wall_ns();
-    d->armed_until_ns = 0;
+    d->sup.fault = 1;
+    d->sup.fault_code = code;
+    snprintf(d->sup.fault_msg, sizeof d->sup.fault_msg, "%s", message);
+    d->sup.fault_t_unix_ns = wall_ns();
+    d->sup.armed_until_ns = 0;
     atomic_store(&d->motion.armed_until_ns, 0);
     log_error("fault: %s (beam safe; fault.clear once the cause is gone)", message);
     publish(d, "fault", json_pack("{sssssb}", "code", fesla_status_name(code), "message", message,
@@ -91,21 +108,21 @@ void supervisor_fault(struct daemon *d, int code, const char *message)
 
 void supervisor_arm(struct daemon *d, double seconds)
 {
-    d->armed_until_ns = fesla_now_ns() + (int64_t)(seconds * 1e9);
-    atomic_store(&d->motion.armed_until_ns, d->armed_until_ns);
+    d->sup.armed_until_ns = fesla_now_ns() + (int64_t)(seconds * 1e9);
+    atomic_store(&d->motion.armed_until_ns, d->sup.armed_until_ns);
     log_info("armed for %.3g s", seconds);
     supervisor_publish_state(d, "armed");
 }
 
 void supervisor_disarm(struct daemon *d, int reason)
 {
-    if (!d->armed_until_ns)
+    if (!d->sup.armed_until_ns)
         return;
-    d->armed_until_ns = 0;
+    d->sup.armed_until_ns = 0;
     atomic_store(&d->motion.armed_until_ns, 0);
     if (d->job && d->job->kind == JOB_CUT)
         supervisor_abort(d, reason);
-    for (struct pending *p = d->pending; p; p = p->next)
+    for (struct pending *p = d->pending.head; p; p = p->next)
         if (p->kind == PENDING_CUT_PLAN)
             p->aborted = reason;
     log_info("%s", reason == ABORT_EXPIRED ? "arming expired" : "disarmed");
@@ -114,7 +131,7 @@ void supervisor_disarm(struct daemon *d, int reason)
 
 void supervisor_tick(struct daemon *d)
 {
-    if (d->armed_until_ns && fesla_now_ns() >= d->armed_until_ns)
+    if (d->sup.armed_until_ns && fesla_now_ns() >= d->sup.armed_until_ns)
         supervisor_disarm(d, ABORT_EXPIRED);
     supervisor_publish_state(d, NULL);
 }

@@ -13,6 +13,7 @@
 
 #include <math.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdlib.h>
 
 static struct trail T;
@@ -88,10 +89,14 @@ static void test_writer_races_reader(void **x)
     pthread_t w;
     assert_int_equal(pthread_create(&w, NULL, writer, NULL), 0);
     long answered = 0;
-    for (int k = 0; k < 4000000 && (k < 200000 || answered < 1000); k++) {
+    /* as many lookups as it takes, not a count that a busy machine may not fit in: the
+     * writer may be descheduled for a while, the reader too */
+    for (long k = 0; k < 200000 || answered < 1000; k++) {
         unsigned long long n = atomic_load(&T.n);
-        if (n < 100)
+        if (n < 100) {
+            sched_yield();
             continue;
+        }
         int64_t t = (int64_t)(n - 50) * 1000 + 500; /* recent, between two entries */
         double p[3];
         if (trail_at(&T, t, 2000, p) == 0) {

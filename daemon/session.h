@@ -1,0 +1,17 @@
+/* session.h — what other subsystems may ask of the acquisition subsystem (session.c).
+ * Control thread. */
+#ifndef FESLAD_SESSION_H
+#define FESLAD_SESSION_H
+
+#include <stdint.h>
+
+struct daemon;
+
+/* An acquisition is running (its file is open). */
+int session_running(struct daemon *d);
+/* Frames written to the running acquisition's file so far (0 if none runs). */
+int64_t session_frames_written(struct daemon *d);
+/* Ask the running acquisition to stop; its file is closed with everything so far. */
+void session_request_stop(struct daemon *d);
+
+#endif
