@@ -22,6 +22,7 @@ feslad_src = files(
   'trail.c',
   'planner.c',
   'motion.c',
+  'cut.c',
   'delivery.c',
   'session.c',
   'protocol.c',

@@ -391,7 +391,88 @@ static int matches(const json_t *match, const json_t *ev)
     return 1;
 }
 
-/* The current step is done when this returns 1. */
+/* The step's call has answered: 1 the step is done, 0 it goes on (a cut's next phase), -1
+ * the protocol failed. */
+static int call_returned(struct daemon *d, struct proto *P, struct step *s)
+{
+    json_t *rep = P->cap.reply;
+    if (!json_is_true(json_object_get(rep, "ok"))) {
+        if (s->kind == K_CUT && P->phase == 2) /* a disarm that failed changes nothing */
+            return 1;
+        json_t *e = json_object_get(rep, "error");
+        fail(d, s, json_string_value(json_object_get(e, "code")),
+             json_string_value(json_object_get(e, "field")),
+             json_string_value(json_object_get(e, "message")));
+        return -1;
+    }
+    json_t *res = json_object_get(rep, "result");
+    if (s->kind == K_CUT && P->phase == 1) {
+        json_array_append(P->cuts, res);
+        const char *st = json_string_value(json_object_get(res, "status"));
+        if (st && strcmp(st, "done")) {
+            const char *why = json_string_value(json_object_get(res, "reason"));
+            fail(d, s, "device_error", NULL, why ? why : st);
+            return -1;
+        }
+        event(d, "step", s, json_pack("{sOsOsO}", "cut_id", json_object_get(res, "cut_id"),
+                                      "status", json_object_get(res, "status"), "pulses",
+                                      json_object_get(res, "pulses")));
+    }
+    if (s->kind == K_ACQUIRE)
+        json_array_append(P->acquisitions, json_object_get(res, "path"));
+    if (s->kind != K_CUT)
+        return 1;
+    return ++P->phase == 3;
+}
+
+/* A wait step: 1 when it is over, 0 not yet, -1 the protocol failed. */
+static int wait_progress(struct daemon *d, struct proto *P, struct step *s)
+{
+    json_t *sec = json_object_get(s->args, "seconds"), *fr = json_object_get(s->args, "frames");
+    if (sec) {
+        if (!P->wait_until)
+            P->wait_until = fesla_now_ns() + (int64_t)(json_number_value(sec) * 1e9);
+        if (fesla_now_ns() < P->wait_until)
+            return 0;
+        P->wait_until = 0;
+        return 1;
+    }
+    if (fr) {
+        if (!session_running(d)) { /* it ended (its frames were all taken): no more will come */
+            P->frames_target = 0;
+            return 1;
+        }
+        int64_t now = session_frames_written(d);
+        if (!P->frames_target)
+            P->frames_target = now + json_integer_value(fr);
+        if (now < P->frames_target)
+            return 0;
+        P->frames_target = 0;
+        return 1;
+    }
+    if (!P->wait_topic[0]) {
+        snprintf(P->wait_topic, sizeof P->wait_topic, "%s",
+                 json_string_value(json_object_get(s->args, "event")));
+        json_decref(P->wait_match);
+        P->wait_match = json_incref(json_object_get(s->args, "match"));
+        P->event_seen = 0;
+        json_t *to = json_object_get(s->args, "timeout_s");
+        P->wait_until = json_is_number(to) ? fesla_now_ns() + (int64_t)(json_number_value(to) * 1e9) : 0;
+    }
+    if (!P->event_seen && P->wait_until && fesla_now_ns() >= P->wait_until) {
+        P->wait_topic[0] = 0;
+        P->wait_until = 0;
+        fail(d, s, "device_error", NULL, "the event did not come in time (timeout_s)");
+        return -1;
+    }
+    if (!P->event_seen)
+        return 0;
+    P->wait_topic[0] = 0;
+    P->wait_until = 0;
+    return 1;
+}
+
+/* The current step is done when this returns 1 (0: not yet, -1: the protocol failed). */
 static int step_progress(struct daemon *d, struct step *s)
 {
     struct proto *P = protos(d)->run;
@@ -399,36 +480,9 @@ static int step_progress(struct daemon *d, struct step *s)
         if (!P->cap.done)
             return 0;
         P->calling = 0;
-        json_t *rep = P->cap.reply;
-        if (!json_is_true(json_object_get(rep, "ok"))) {
-            if (s->kind == K_CUT && P->phase == 2) /* a disarm that failed changes nothing */
-                return 1;
-            json_t *e = json_object_get(rep, "error");
-            fail(d, s, json_string_value(json_object_get(e, "code")),
-                 json_string_value(json_object_get(e, "field")),
-                 json_string_value(json_object_get(e, "message")));
-            return -1;
-        }
-        json_t *res = json_object_get(rep, "result");
-        if (s->kind == K_CUT && P->phase == 1) {
-            json_array_append(P->cuts, res);
-            const char *st = json_string_value(json_object_get(res, "status"));
-            if (st && strcmp(st, "done")) {
-                fail(d, s, "device_error", NULL, json_string_value(json_object_get(res, "reason"))
-                                                     ? json_string_value(json_object_get(res, "reason"))
-                                                     : st);
-                return -1;
-            }
-            event(d, "step", s, json_pack("{sOsOsO}", "cut_id", json_object_get(res, "cut_id"),
-                                          "status", json_object_get(res, "status"), "pulses",
-                                          json_object_get(res, "pulses")));
-        }
-        if (s->kind == K_ACQUIRE)
-            json_array_append(P->acquisitions, json_object_get(res, "path"));
-        if (s->kind != K_CUT)
-            return 1;
-        if (++P->phase == 3)
-            return 1;
+        int rc = call_returned(d, P, s);
+        if (rc)
+            return rc;
     }
     switch (s->kind) {
     case K_ACQUIRE:
@@ -438,67 +492,22 @@ static int step_progress(struct daemon *d, struct step *s)
             return 1;
         call(d, command_of(s->kind), json_incref(s->args), 0);
         return 0;
-    case K_CUT: {
+    case K_CUT:
         if (P->phase == 0) {
             call(d, "arm", json_pack("{sf}", "seconds", fmin(s->est_s + 1.0, d->cfg.safety.max_arm_s)), 0);
-            return 0;
-        }
-        if (P->phase == 1) {
+        } else if (P->phase == 1) {
             json_t *a = json_deep_copy(s->args);
             json_object_set_new(a, "wait", json_true());
             call(d, "cut", a, 0);
-            return 0;
+        } else {
+            call(d, "disarm", json_object(), 0);
         }
-        call(d, "disarm", json_object(), 0);
         return 0;
-    }
     case K_MARK:
         event(d, "mark", s, json_pack("{sO}", "label", json_object_get(s->args, "label")));
         return 1;
-    case K_WAIT: {
-        json_t *sec = json_object_get(s->args, "seconds"), *fr = json_object_get(s->args, "frames");
-        if (sec) {
-            if (!P->wait_until)
-                P->wait_until = fesla_now_ns() + (int64_t)(json_number_value(sec) * 1e9);
-            if (fesla_now_ns() < P->wait_until)
-                return 0;
-            P->wait_until = 0;
-            return 1;
-        }
-        if (fr) {
-            if (!session_running(d)) { /* it ended (its frames were all taken): no more will come */
-                P->frames_target = 0;
-                return 1;
-            }
-            int64_t now = session_frames_written(d);
-            if (!P->frames_target)
-                P->frames_target = now + json_integer_value(fr);
-            if (now < P->frames_target)
-                return 0;
-            P->frames_target = 0;
-            return 1;
-        }
-        if (!P->wait_topic[0]) {
-            snprintf(P->wait_topic, sizeof P->wait_topic, "%s",
-                     json_string_value(json_object_get(s->args, "event")));
-            json_decref(P->wait_match);
-            P->wait_match = json_incref(json_object_get(s->args, "match"));
-            P->event_seen = 0;
-            json_t *to = json_object_get(s->args, "timeout_s");
-            P->wait_until = json_is_number(to) ? fesla_now_ns() + (int64_t)(json_number_value(to) * 1e9) : 0;
-        }
-        if (!P->event_seen && P->wait_until && fesla_now_ns() >= P->wait_until) {
-            P->wait_topic[0] = 0;
-            P->wait_until = 0;
-            fail(d, s, "device_error", NULL, "the event did not come in time (timeout_s)");
-            return -1;
-        }
-        if (!P->event_seen)
-            return 0;
-        P->wait_topic[0] = 0;
-        P->wait_until = 0;
-        return 1;
-    }
+    case K_WAIT:
+        return wait_progress(d, P, s);
     }
     return 1;
 }

@@ -11,3 +11,4 @@ test('feslad-cli', python, args: files('test_cli.py'), suite: 'daemon', env: tes
 test('trail', executable('test-trail', 'test-trail.c', '../../daemon/trail.c',
     include_directories: daemon_inc, dependencies: [cmocka, libm, dependency('threads')]),
   suite: 'daemon', env: test_env)
+test('shape', python, args: files('test_shape.py'), suite: 'daemon', env: test_env)

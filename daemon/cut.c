@@ -1,0 +1,463 @@
+/* cut.c — executing a cut on the motion thread (see motion.h), in named phases:
+ *
+ *   settle      the stage at the plan's start, no longer moving;
+ *   load        the wave (setpoints and trigger lines) into the stage;
+ *   arm_record  the picker's old pulse log drained, the pulse reconstruction ready;
+ *   open_beam   the shutter opened on its lease, the picker handed to the gate line;
+ *   start       the wave started, late enough for the blade to be fully open;
+ *   watch       every POLL_MS until the wave ends: the recorder read and every pulse judged,
+ *               the lease renewed, the devices checked;
+ *   close_beam  the picker disconnected, the shutter closed;
+ *   collect     the recorder's last samples, the trace, placement and coverage, the picker's
+ *               own count.
+ * Whatever goes wrong in any phase goes through trip(), the one way to stop the beam: the
+ * picker and the shutter made safe, the wave stopped, the moment recorded (nothing passes the
+ * picker after it), the status and reason set and, for a device fault, the fault raised.
+ * Motion thread.
+ */
+#include "motion_internal.h"
+
+#include "delivery.h"
+#include "fesla-driver-util.h"
+#include "log.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define POLL_MS 2 /* how often a running cut is checked */
+
+struct run {
+    struct ctx *c;
+    struct job *j;
+    struct instrument *in;
+    const struct prepared *P;
+    struct delivery dl;
+    double (*pulse)[3];          /* delivered pulses, sample frame: coverage after the cut */
+    size_t npulse, pulse_cap;
+    struct fesla_trace_sample *tr;
+    size_t ntr;
+    double tol;
+    int64_t t_start;
+    double dwell_um;
+    size_t dwell_w;
+    int line;                    /* the shutter follows the wave's shutter line */
+    int counts;                  /* the picker counts its pulses */
+    struct fesla_gate_status g0; /* its counters before the cut */
+    int64_t lease_ns, t_open, t_renew;
+    int shutter_checked;
+    int tripped;
+};
+
+/* Stop the beam by every path and say why; with code (an enum fesla_status) it is a fault. */
+static void trip(struct run *r, int status, int code, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static void trip(struct run *r, int status, int code, const char *fmt, ...)
+{
+    struct instrument *in = r->in;
+    instrument_beam_safe(in);
+    struct fesla_derr e;
+    in->stage->ops->abort(in->stage, &e);
+    if (r->t_start) {
+        long long when = atomic_load(&r->j->abort_ns); /* the control thread may have been first */
+        double t = ((when ? when : fesla_now_ns()) - r->t_start) * 1e-9;
+        if (r->dl.r.stop_at_s > t) /* nothing passes the picker after this */
+            r->dl.r.stop_at_s = t;
+    }
+    r->tripped = 1;
+    r->j->status = status;
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(r->j->reason, sizeof r->j->reason, fmt, ap);
+    va_end(ap);
+    if (code) {
+        motion_fault(r->c, code, "cut %u: %s", r->j->cut_id, r->j->reason);
+        r->j->fault = 1;
+    }
+}
+
+/* ---- watching the wave ------------------------------------------------------------------------ */
+
+/* The stage against the plan, and the dwell rule, for recorder sample i; 1 when tripped. */
+static int check_sample(struct run *r, size_t i)
+{
+    const struct prepared *P = r->P;
+    const struct safety_cfg *sf = &r->c->m->safety;
+    size_t n = (size_t)r->tr[i].n < P->n ? (size_t)r->tr[i].n : P->n - 1;
+    double dev = 0;
+    for (int k = 0; k < 3; k++)
+        dev = fmax(dev, fabs(r->tr[i].act_um[k] - P->pred[n][k]));
+    if (dev > sf->max_deviation_um) {
+        trip(r, CUT_ABORTED, FESLA_E_FOLLOWING,
+             "the stage is %.3g um from the planned motion at t = %.4f s ([safety] max_deviation_um = %g)",
+             dev, n / P->opt.rate_hz, sf->max_deviation_um);
+        return 1;
+    }
+    /* dwell: gate on over the whole window and the focus has hardly moved */
+    if (i < r->dwell_w)
+        return 0;
+    for (size_t q = i - r->dwell_w; q <= i; q++)
+        if (!(r->tr[q].lines & FESLA_LINE_GATE))
+            return 0;
+    double d2 = 0;
+    for (int k = 0; k < 3; k++)
+        d2 += pow(r->tr[i].act_um[k] - r->tr[i - r->dwell_w].act_um[k], 2);
+    if (sqrt(d2) >= r->dwell_um)
+        return 0;
+    trip(r, CUT_ABORTED, FESLA_E_STATE, "the focus dwelt: %.3g um in %.3g ms with the gate on",
+         sqrt(d2), sf->dwell_ms);
+    return 1;
+}
+
+/* New recorder samples: judge the pulses they complete and, while the beam may still be on
+ * (check), compare the stage with the plan and look for a dwell. Returns 1 when the beam had
+ * to be stopped or the recorder could not be read. */
+static int monitor(struct run *r, int check)
+{
+    struct fesla_stage *st = r->in->stage;
+    size_t got = 0;
+    struct fesla_derr e = {0, ""};
+    int rc = st->ops->read_trace(st, r->ntr, r->tr + r->ntr, r->P->n - r->ntr, &got, &e);
+    if (rc && !check)
+        return 1;
+    if (rc) {
+        trip(r, CUT_FAILED, rc, "stage: reading the data recorder: %s", e.message);
+        return 1;
+    }
+    if (!got)
+        return 0;
+    size_t first = r->ntr;
+    r->ntr += got;
+    int64_t every = r->P->opt.rate_hz / 1000 > 1 ? (int64_t)(r->P->opt.rate_hz / 1000) : 1;
+    for (size_t i = first; i < r->ntr; i++) /* 1 kHz is plenty for a frame's mid-exposure */
+        if (r->tr[i].n % every == 0)
+            trail_add(&r->in->trail, r->t_start + (int64_t)((double)r->tr[i].n * 1e9 / r->P->opt.rate_hz),
+                      r->tr[i].act_um);
+    if (delivery_feed(&r->dl, r->tr + first, got)) {
+        trip(r, CUT_FAILED, 0, "out of memory while judging pulses");
+        return 1;
+    }
+    if (!check)
+        return 0;
+    if (r->dl.worst_new_um > r->tol) {
+        trip(r, CUT_ABORTED, FESLA_E_FOLLOWING,
+             "a pulse landed %.3f um from the surface, beyond the tolerance of %.3f um",
+             r->dl.worst_new_um, r->tol);
+        return 1;
+    }
+    for (size_t i = first; i < r->ntr; i++)
+        if (check_sample(r, i))
+            return 1;
+    return 0;
+}
+
+static void keep_pulse(void *ctx, double t, const double p[3], double e)
+{
+    (void)t, (void)e;
+    struct run *r = ctx;
+    if (r->npulse == r->pulse_cap) {
+        size_t cap = r->pulse_cap ? 2 * r->pulse_cap : 4096;
+        double(*np)[3] = realloc(r->pulse, cap * sizeof *np);
+        if (!np)
+            return; /* coverage then counts fewer pulses: never more than were delivered */
+        r->pulse = np, r->pulse_cap = cap;
+    }
+    memcpy(r->pulse[r->npulse++], p, sizeof r->pulse[0]);
+}
+
+/* ---- the phases ------------------------------------------------------------------------------ */
+
+static int phase_settle(struct run *r)
+{
+    const struct safety_cfg *sf = &r->c->m->safety;
+    struct job *j = r->j;
+    struct fesla_derr e = {0, ""};
+    double off;
+    log_debug("cut %u: job received %.3f ms after the request", j->cut_id, (fesla_now_ns() - j->received_ns) * 1e-6);
+    int rc = motion_settle(r->c, r->P->pos[0], sf->settle_um, sf->settle_timeout_ms, &off, &e);
+    log_debug("cut %u: settled %.3f ms after the request", j->cut_id, (fesla_now_ns() - j->received_ns) * 1e-6);
+    if (rc < 0)
+        snprintf(j->reason, sizeof j->reason,
+                 "the stage did not settle at the start: %.3g um away after %g ms", off,
+                 sf->settle_timeout_ms);
+    else if (rc)
+        trip(r, CUT_FAILED, rc, "stage: %s", e.message);
+    return rc ? -1 : 0;
+}
+
+static int phase_load(struct run *r)
+{
+    struct fesla_derr e = {0, ""};
+    struct fesla_wave w = {r->P->n, (const double(*)[3])r->P->pos, r->P->lines};
+    int rc = r->in->stage->ops->load(r->in->stage, &w, &e);
+    if (rc)
+        trip(r, CUT_FAILED, motion_is_device_fault(rc) ? rc : 0, "stage: loading the wave: %s",
+             e.message);
+    return rc ? -1 : 0;
+}
+
+/* A picker that keeps a log of its pulses counts them for the record: its counters now, its old
+ * log drained; and the reconstruction of the pulses from the recorder, ready. */
+static int phase_arm_record(struct run *r)
+{
+    struct instrument *in = r->in;
+    const struct prepared *P = r->P;
+    struct fesla_derr e = {0, ""};
+    r->counts = in->gate->ops->status(in->gate, &r->g0, &e) == FESLA_OK;
+    struct fesla_pulse old[512];
+    size_t got = 0;
+    int prc;
+    while ((prc = in->gate->ops->read_pulses(in->gate, old, 512, &got, &e)) == FESLA_OK && got)
+        ;
+    if (prc == FESLA_E_UNSUPPORTED)
+        r->counts = 0;
+    r->tol = r->j->follow_tol_um > 0 ? r->j->follow_tol_um : P->tolerance_um;
+    r->dwell_um = r->c->m->safety.dwell_speed_um_s * r->c->m->safety.dwell_ms * 1e-3;
+    r->dwell_w = (size_t)ceil(r->c->m->safety.dwell_ms * 1e-3 * P->opt.rate_hz);
+    r->tr = malloc(P->n * sizeof *r->tr);
+    r->line = in->shutter_info.external;
+    struct delivery_rules rules = {P->opt.rate_hz, P->opt.rep_rate_hz, P->opt.gate_delay_s,
+                                   P->opt.shutter_open_delay_s, P->opt.shutter_close_delay_s,
+                                   r->line, 0, 1e30, 1e30};
+    if (!r->tr || delivery_init(&r->dl, &rules, P->pattern, &P->cal, P->anchor, 0)) {
+        trip(r, CUT_FAILED, 0, "out of memory for the trace");
+        return -1;
+    }
+    r->dl.on_pulse = keep_pulse;
+    r->dl.ctx = r;
+    return 0;
+}
+
+/* The shutter on its lease (a line-driven shutter is armed the same way: open() connects it
+ * to the line under the lease, so it follows the plan's line only while this cut runs), then
+ * the picker handed to the stage's gate line. */
+static int phase_open_beam(struct run *r)
+{
+    struct instrument *in = r->in;
+    struct fesla_derr e = {0, ""};
+    const struct safety_cfg *sf = &r->c->m->safety;
+    r->lease_ns = sf->shutter_lease_ms * 1000000LL;
+    int rc = in->shutter->ops->open(in->shutter, (int)sf->shutter_lease_ms, &e);
+    if (rc) {
+        trip(r, CUT_FAILED, rc, "shutter: %s", e.message);
+        return -1;
+    }
+    r->t_open = r->t_renew = fesla_now_ns();
+    if ((rc = in->gate->ops->enable(in->gate, 1, &e))) {
+        trip(r, CUT_FAILED, rc, "gate: %s", e.message);
+        return -1;
+    }
+    return 0;
+}
+
+/* As soon as possible, but late enough that the blade is fully open (with a margin) before
+ * the first gated sample. */
+static int phase_start(struct run *r)
+{
+    const struct prepared *P = r->P;
+    struct fesla_derr e = {0, ""};
+    int64_t start_at = 0, t0 = 0;
+    if (!r->line && P->first_gate_s >= 0) {
+        int64_t need = r->t_open + (int64_t)((P->opt.shutter_open_delay_s + 0.5e-3 - P->first_gate_s) * 1e9);
+        if (need > fesla_now_ns())
+            start_at = need;
+    }
+    if (atomic_load(&r->j->abort)) {
+        trip(r, CUT_ABORTED, 0, "aborted before it started");
+        return -1;
+    }
+    int rc = r->in->stage->ops->start(r->in->stage, start_at, &t0, &e);
+    if (rc) {
+        trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", e.message);
+        return -1;
+    }
+    r->t_start = t0;
+    r->j->t_start_ns = t0;
+    r->j->t_start_unix_ns = wall_from_mono(t0);
+    r->dl.r.shutter_open_at_s = r->line ? 0 : (r->t_open - t0) * 1e-9;
+    r->c->running = r->j;
+    struct motion_msg started = {.type = MSG_CUT_STARTED, .job = r->j};
+    motion_send(r->c, &started, 1);
+    return 0;
+}
+
+/* The devices between two recorder reads: the stage answering, the lease renewed, the blade
+ * really open. 1 when tripped. */
+static int check_devices(struct run *r, int64_t now)
+{
+    struct instrument *in = r->in;
+    struct fesla_derr e = {0, ""};
+    struct fesla_stage_status ss;
+    int rc = in->stage->ops->status(in->stage, &ss, &e);
+    if (rc) {
+        trip(r, CUT_FAILED, rc, "stage: %s", e.message);
+        return 1;
+    }
+    if (now - r->t_renew > r->lease_ns / 4) {
+        if ((rc = in->shutter->ops->renew(in->shutter, &e))) {
+            trip(r, CUT_FAILED, rc, "shutter: %s", e.message);
+            return 1;
+        }
+        r->t_renew = now;
+    }
+    if (!r->line && !r->shutter_checked &&
+        now - r->t_open > (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9)) {
+        struct fesla_shutter_status sh;
+        r->shutter_checked = 1;
+        if ((rc = in->shutter->ops->status(in->shutter, &sh, &e)) || sh.state != FESLA_SHUTTER_OPEN) {
+            trip(r, CUT_FAILED, rc ? rc : FESLA_E_STATE, "shutter: %s", rc ? e.message : "did not open");
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static void phase_watch(struct run *r)
+{
+    static const char *why[] = {"", "aborted by a client", "disarmed", "arming expired",
+                                "a fault", "the daemon is stopping"};
+    struct job *j = r->j;
+    for (;;) {
+        struct fesla_derr e = {0, ""};
+        int rc = r->in->stage->ops->wait(r->in->stage, POLL_MS, &e);
+        int64_t now = fesla_now_ns();
+        int ab = atomic_load(&j->abort);
+        if (ab) {
+            trip(r, CUT_ABORTED, 0, "%s", why[ab]);
+            return;
+        }
+        if (rc != FESLA_OK && atomic_load(&r->c->m->armed_until_ns) < now) {
+            trip(r, CUT_ABORTED, 0, "arming expired during the cut");
+            return;
+        }
+        if (monitor(r, 1))
+            return;
+        if (rc == FESLA_OK) {
+            j->status = CUT_DONE;
+            return;
+        }
+        if (rc != FESLA_E_TIMEOUT) { /* the wave failed */
+            trip(r, CUT_FAILED, motion_is_device_fault(rc) ? rc : 0, "stage: %s", e.message);
+            return;
+        }
+        if (check_devices(r, now)) /* still running, or a device that stopped answering? */
+            return;
+        motion_report(r->c, 0, NULL);
+    }
+}
+
+static void phase_close_beam(struct run *r)
+{
+    struct fesla_derr e;
+    r->in->gate->ops->enable(r->in->gate, 0, &e);
+    r->in->shutter->ops->close(r->in->shutter, &e);
+    r->j->t_end_ns = fesla_now_ns();
+    r->j->t_end_unix_ns = wall_ns();
+    if (!r->line)
+        r->dl.r.shutter_close_at_s = (r->j->t_end_ns - r->t_start) * 1e-9;
+}
+
+/* Coverage costs a sampling of the whole surface: done once the beam is safe, not before the
+ * wave starts (it would delay the cut) nor while it runs. */
+static void judge(struct run *r)
+{
+    delivery_result(&r->dl, &r->j->measured);
+    r->j->measured.coverage = -1;
+    fesla_placement *pl = fesla_placement_new(r->P->pattern, 1);
+    if (!pl)
+        return;
+    for (size_t i = 0; i < r->npulse; i++)
+        fesla_placement_add(pl, r->pulse[i]);
+    fesla_placement_stats s;
+    fesla_placement_result(pl, &s);
+    r->j->measured.coverage = s.coverage;
+    fesla_placement_free(pl);
+}
+
+/* The trace in the sample frame, with gate and shutter as they acted on the beam. */
+static void record(struct run *r)
+{
+    const struct prepared *P = r->P;
+    struct job *j = r->j;
+    j->executed = r->ntr;
+    j->trace = malloc((r->ntr ? r->ntr : 1) * sizeof *j->trace);
+    if (!j->trace)
+        return;
+    for (size_t i = 0; i < r->ntr; i++) {
+        double t = r->tr[i].n / P->opt.rate_hz, p[3];
+        calibration_to_sample(&P->cal, P->anchor, r->tr[i].act_um, p);
+        double *row = j->trace[i];
+        row[0] = t, row[1] = p[0], row[2] = p[1], row[3] = p[2];
+        row[4] = delivery_gate_at(&r->dl, t);
+        row[5] = delivery_shutter_at(&r->dl, t);
+    }
+    j->ntrace = r->ntr;
+}
+
+/* The picker's own record: how many it delivered, and when the last one reached the sample. */
+static void picker_record(struct run *r)
+{
+    struct instrument *in = r->in;
+    struct fesla_derr e;
+    struct fesla_gate_status g1;
+    if (r->counts && in->gate->ops->status(in->gate, &g1, &e) == FESLA_OK)
+        r->j->pulses_counted = (int64_t)(g1.delivered - r->g0.delivered);
+    struct fesla_pulse pl[512];
+    size_t got;
+    while (in->gate->ops->read_pulses(in->gate, pl, 512, &got, &e) == FESLA_OK && got)
+        for (size_t i = 0; i < got; i++)
+            if (pl[i].delivered && pl[i].t_ns > r->j->last_pulse_ns)
+                r->j->last_pulse_ns = pl[i].t_ns;
+}
+
+/* The recorder's last samples: a completed cut is still judged on them (a last pulse off the
+ * surface is reported as such), a stopped one only counted. A recorder may deliver its last
+ * samples a little late (the sim's physics runs in 1 ms batches): read until it has been quiet
+ * for 5 ms. */
+static void phase_collect(struct run *r)
+{
+    for (int quiet = 0, i = 0; quiet < 5 && i < 500 && r->ntr < r->P->n; i++) {
+        size_t before = r->ntr;
+        if (monitor(r, r->j->status == CUT_DONE))
+            break;
+        quiet = r->ntr == before ? quiet + 1 : 0;
+        if (r->ntr == before)
+            motion_sleep_ns(1000000);
+    }
+    delivery_finish(&r->dl);
+    record(r);
+    judge(r);
+    r->j->first_pulse_s = r->dl.first_pulse_s;
+    r->j->last_pulse_s = r->dl.last_pulse_s;
+    picker_record(r);
+}
+
+void run_cut(struct ctx *c, struct job *j)
+{
+    struct run r = {.c = c, .j = j, .in = c->m->in, .P = j->prep};
+    j->ok = 1;
+    j->status = CUT_FAILED;
+    j->pulses_counted = -1;
+    j->first_pulse_s = -1;
+    if (atomic_load(&c->m->fault)) {
+        snprintf(j->reason, sizeof j->reason, "refused: the instrument is in fault");
+        return;
+    }
+    if (atomic_load(&j->abort)) {
+        j->status = CUT_ABORTED;
+        snprintf(j->reason, sizeof j->reason, "aborted before it started");
+        return;
+    }
+    if (phase_settle(&r) == 0 && phase_load(&r) == 0 && phase_arm_record(&r) == 0 &&
+        phase_open_beam(&r) == 0 && phase_start(&r) == 0) {
+        phase_watch(&r);
+        phase_close_beam(&r);
+        phase_collect(&r);
+    }
+    c->running = NULL;
+    free(r.tr);
+    free(r.pulse);
+    delivery_free(&r.dl);
+}

@@ -1,0 +1,30 @@
+/* motion_internal.h — what the motion thread's files share (motion.c: the thread, moves,
+ * faults and watching; cut.c: executing a cut). Motion thread only. */
+#ifndef FESLAD_MOTION_INTERNAL_H
+#define FESLAD_MOTION_INTERNAL_H
+
+#include "motion.h"
+
+struct ctx {
+    struct motion *m;
+    void *sock;
+    int64_t last_snap;
+    struct job *running;
+};
+
+void motion_send(struct ctx *c, const struct motion_msg *msg, int wait);
+/* Read the devices and tell the control thread, at most every SNAPSHOT_NS unless forced;
+ * returns 1 (and the snapshot in *out if given) when it read them. */
+int motion_report(struct ctx *c, int force, struct motion_msg *out);
+/* Beam first, then report: the control thread learns of it only after the light is off. */
+void motion_fault(struct ctx *c, int code, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+/* Errors that mean the instrument can no longer be trusted, as opposed to a refused request. */
+int motion_is_device_fault(int code);
+/* Wait until the stage is within tol of target on every axis: FESLA_OK, -1 when timeout_ms
+ * passed first (*off says how far it was), or the device's error. */
+int motion_settle(struct ctx *c, const double target[3], double tol, double timeout_ms,
+                  double *off, struct fesla_derr *e);
+void motion_sleep_ns(int64_t ns);
+void run_cut(struct ctx *c, struct job *j);
+
+#endif
