@@ -1,9 +1,13 @@
-# daemon/: feslad, the control thread and the threads it starts (see feslad.h).
+# daemon/: feslad, the control thread and the threads it starts (see feslad.h). Everything but
+# main() is a library linked whole (its subsystems register themselves from constructors), so
+# that the C unit tests and fuzzers in tests/ drive the same daemon in-process.
 zmq = dependency('libzmq')
 systemd = dependency('libsystemd')
 threads = dependency('threads')
-feslad_src = files(
-  'feslad.c',
+hdf5 = dependency('hdf5', language: 'c')
+libtiff = dependency('libtiff-4')
+zlib = dependency('zlib')
+feslad_core_src = files(
   'daemon.c',
   'request.c',
   'bus.c',
@@ -31,10 +35,13 @@ feslad_src = files(
   'store_tiff.c',
   'log.c',
 )
-hdf5 = dependency('hdf5', language: 'c')
-libtiff = dependency('libtiff-4')
-zlib = dependency('zlib')
-feslad = executable('feslad', feslad_src,
-  dependencies: [loader_dep, patterns_dep, zmq, systemd, jansson, threads, libm, hdf5, libtiff, zlib],
-  c_args: '-DFESLA_VERSION="@0@"'.format(meson.project_version()),
+feslad_deps = [loader_dep, patterns_dep, zmq, systemd, jansson, threads, libm, hdf5, libtiff, zlib]
+feslad_version_arg = '-DFESLA_VERSION="@0@"'.format(meson.project_version())
+feslad_core = static_library('feslad-core', feslad_core_src,
+  dependencies: feslad_deps, c_args: feslad_version_arg)
+feslad_core_dep = declare_dependency(link_whole: feslad_core, dependencies: feslad_deps,
+  include_directories: include_directories('.'))
+feslad = executable('feslad', 'feslad.c',
+  dependencies: feslad_core_dep,
+  c_args: feslad_version_arg,
   install: true, install_dir: get_option('sbindir'))

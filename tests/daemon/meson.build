@@ -12,3 +12,9 @@ test('trail', executable('test-trail', 'test-trail.c', '../../daemon/trail.c',
     include_directories: daemon_inc, dependencies: [cmocka, libm, dependency('threads')]),
   suite: 'daemon', env: test_env)
 test('shape', python, args: files('test_shape.py'), suite: 'daemon', env: test_env)
+# The commands and protocol steps, on a whole daemon in-process (test-commands.c).
+commands_env = test_env
+commands_env.set('FESLA_PLUGIN_DIR', meson.project_build_root() / 'drivers')
+test('commands', executable('test-commands', 'test-commands.c',
+    dependencies: [feslad_core_dep, cmocka]),
+  suite: 'daemon', env: commands_env, depends: [sim_module], timeout: 300, is_parallel: false)
