@@ -6,6 +6,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <poll.h>
+#include <signal.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -19,6 +20,24 @@ static inline int64_t emu_now_ns(void)
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
+}
+
+/* SIGUSR1 hangs the emulator up (an unplugged adapter) at a moment the test chooses, instead
+ * of a time after its start that a busy machine may not keep. The serve loops check it. */
+static volatile sig_atomic_t emu_hang_up;
+
+static void emu_on_usr1(int sig)
+{
+    (void)sig;
+    emu_hang_up = 1;
+}
+
+static inline void emu_hang_up_on_signal(void)
+{
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = emu_on_usr1;
+    sigaction(SIGUSR1, &sa, NULL);
 }
 
 /* A raw pty master; prints "PTY /dev/pts/N" for whoever started us. -1 on failure. */

@@ -12,6 +12,7 @@
  *   gcs-emu --pty | --tcp PORT [--log FILE] [--garble-after N] [--hang-after N [--hang-count M]]
  *           [--error-on CMD=CODE] [--close-after S] [--after CMD] [--noise SEED P]
  *           [--stage KEY=VALUE[,KEY=VALUE...]]
+ *           (SIGUSR1 drops the connection now, once)
  *
  * --pty prints "PTY /dev/pts/N", --tcp prints "TCP PORT" (0 picks one), then it serves until
  * killed. Faults: every reply after the N-th is garbled; no reply at all after the N-th command
@@ -422,6 +423,10 @@ static void serve(int fd)
     armed = !after_cmd[0];
     armed_ns = now_ns();
     for (;;) {
+        if (emu_hang_up) { /* once: the next connection is served again */
+            emu_hang_up = 0;
+            return;
+        }
         if (armed && close_after > 0 && (now_ns() - armed_ns) * 1e-9 >= close_after)
             return;
         ssize_t got = emu_read(fd, buf + n, sizeof buf - n, 10);
@@ -520,6 +525,7 @@ int main(int argc, char **argv)
 {
     int pty = 0, port = -1;
     char stage[1024] = "";
+    emu_hang_up_on_signal(); /* SIGUSR1: the connection drops now */
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--pty"))
             pty = 1;

@@ -12,7 +12,7 @@
  * "> " prompt; ens toggles, CMD_NOT_DEFINED for what it does not know. The blade follows the
  * enable after --blade-ms (default 2). Faults: an open interlock (the blade stays shut,
  * interlock? = 1), a stuck blade (never opens), no reply after the N-th command, garbage
- * after the N-th reply, hang-up S seconds after start (an unplugged adapter), SC10 replies
+ * after the N-th reply, hang-up S seconds after start or on SIGUSR1 (an unplugged adapter), SC10 replies
  * corrupted with probability P (emu.h).
  *
  * --log writes one line per change, "T_MONO_S EVENT", EVENT one of "open CH", "close CH" (the
@@ -167,7 +167,7 @@ static void serve(int fd)
     int64_t opened = emu_now_ns();
     for (;;) {
         advance();
-        if (close_after > 0 && (emu_now_ns() - opened) * 1e-9 >= close_after)
+        if (emu_hang_up || (close_after > 0 && (emu_now_ns() - opened) * 1e-9 >= close_after))
             return;
         ssize_t got = emu_read(fd, buf + n, sizeof buf - n, 1);
         if (got == 0)
@@ -202,6 +202,7 @@ static void serve(int fd)
 int main(int argc, char **argv)
 {
     int kind = -1;
+    emu_hang_up_on_signal();
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--uniblitz"))

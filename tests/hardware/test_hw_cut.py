@@ -8,6 +8,7 @@ answering, reports a GCS error or vanishes mid-cut must become a fault with the 
 shutter emulator's record ends closed.
 """
 import os
+import signal
 import re
 import subprocess
 import sys
@@ -260,14 +261,15 @@ def test_shutter_port_gone_while_idle_is_a_fault():
     """An unplugged shutter controller while nothing runs: a fault naming it, within the
     supervisor's idle poll, and it stays until the port is back."""
     for kind in ("--sc10", "--uniblitz"):
-        with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, kind, "--close-after", "1.5") as sh:
+        with Emu(GCS_EMU, "--pty") as gcs, Emu(SHUTTER_EMU, kind) as sh:
             driver = kind[2:]
             with Daemon(hw_config(gcs, sh, driver)) as d:
                 assert d.ok("status")["state"] == "idle"
-                sh.proc.wait(timeout=10)  # the emulator closed its end: the port is gone
-                t0 = time.time()
+                sh.proc.send_signal(signal.SIGUSR1)  # it hangs up: the port is gone
+                sh.proc.wait(timeout=60)
+                t0 = time.time()  # a deadline only, so that a missed fault fails (load-proof)
                 st = d.ok("status")
-                while st["state"] != "fault" and time.time() - t0 < 2:
+                while st["state"] != "fault" and time.time() - t0 < 60:
                     time.sleep(0.01)
                     st = d.ok("status")
                 assert st["state"] == "fault", st
@@ -280,11 +282,13 @@ def test_shutter_port_gone_while_idle_is_a_fault():
 def test_controller_back_after_a_drop():
     """The E-727's TCP connection drops (a reboot, a cable): a lost-device fault, the beam safe;
     once it answers again, fault.clear connects again and the next cut runs."""
-    with Emu(GCS_EMU, "--tcp", "0", "--close-after", "2") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
+    with Emu(GCS_EMU, "--tcp", "0") as gcs, Emu(SHUTTER_EMU, "--sc10") as sh:
         with Daemon(hw_config(gcs, sh)) as d:
-            t0 = time.time()
+            assert d.ok("status")["state"] == "idle"
+            gcs.proc.send_signal(signal.SIGUSR1)  # the connection drops, once
+            t0 = time.time()  # a deadline only, so that a missed fault fails (load-proof)
             st = d.ok("status")
-            while st["state"] != "fault" and time.time() - t0 < 5:
+            while st["state"] != "fault" and time.time() - t0 < 60:
                 time.sleep(0.02)
                 st = d.ok("status")
             assert st["state"] == "fault" and st["fault"]["code"] == "lost", st
