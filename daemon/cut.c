@@ -134,7 +134,7 @@ static int monitor(struct run *r, int check)
     for (size_t i = first; i < r->ntr; i++) /* 1 kHz is plenty for a frame's mid-exposure */
         if (r->tr[i].n % every == 0)
             trail_add(&r->in->trail, r->t_start + (int64_t)((double)r->tr[i].n * 1e9 / r->P->opt.rate_hz),
-                      r->tr[i].act_um);
+                      r->tr[i].act_um, 0);
     if (delivery_feed(&r->dl, r->tr + first, got)) {
         trip(r, CUT_FAILED, 0, "out of memory while judging pulses");
         return 1;
@@ -268,6 +268,7 @@ static int phase_start(struct run *r)
         trip(r, CUT_ABORTED, 0, "aborted before it started");
         return -1;
     }
+    trail_depart(&r->in->trail, fesla_now_ns()); /* from now on the stage may move */
     int rc = r->in->stage->ops->start(r->in->stage, start_at, &t0, &e);
     if (rc) {
         trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", e.message);
@@ -278,6 +279,7 @@ static int phase_start(struct run *r)
     r->j->t_start_unix_ns = wall_from_mono(t0);
     r->dl.r.shutter_open_at_s = r->line ? 0 : (r->t_open - t0) * 1e-9;
     r->c->running = r->j;
+    r->c->tracing = 1;
     struct motion_msg started = {.type = MSG_CUT_STARTED, .job = r->j};
     motion_send(r->c, &started, 1);
     return 0;
@@ -457,6 +459,7 @@ void run_cut(struct ctx *c, struct job *j)
         phase_collect(&r);
     }
     c->running = NULL;
+    c->tracing = 0;
     free(r.tr);
     free(r.pulse);
     delivery_free(&r.dl);

@@ -17,21 +17,6 @@
 #include <zmq.h>
 
 #define SNAPSHOT_NS 20000000LL /* 20 ms between snapshots */
-#define POLL_MS 2              /* how often a running cut is checked */
-
-int64_t mono_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
-
-int64_t unix_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_REALTIME, &t);
-    return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec;
-}
 
 void job_free(struct job *j)
 {
@@ -60,9 +45,10 @@ int motion_report(struct ctx *c, int force, struct motion_msg *out)
     s->t_ns = now;
     struct fesla_derr e = {0, ""};
     s->stage_ok = in->stage->ops->status(in->stage, &s->stage, &e) == FESLA_OK;
-    /* the trail for cameras that do not know the stage; a cut leaves its trace there instead */
-    if (s->stage_ok && !(c->running && c->running->kind == JOB_CUT))
-        trail_add(&in->trail, now, s->stage.position_um);
+    /* the trail for cameras that do not know the stage; a running wave leaves its trace there
+     * instead (until it starts, a cut's settling is snapshots like any other motion) */
+    if (s->stage_ok && !c->tracing)
+        trail_add(&in->trail, now, s->stage.position_um, !(s->stage.moving & 7) && s->stage.on_target == 7);
     if (!s->stage_ok) {
         msg.code = e.code;
         snprintf(msg.message, sizeof msg.message, "%s", e.message);
@@ -147,6 +133,7 @@ static void run_move(struct ctx *c, struct job *j)
 {
     struct fesla_stage *st = c->m->in->stage;
     struct fesla_derr e = {0, ""};
+    trail_depart(&c->m->in->trail, fesla_now_ns()); /* from now on the stage may move */
     int rc = st->ops->move(st, j->target, &e);
     if (rc) {
         if (motion_is_device_fault(rc))

@@ -101,7 +101,5 @@ int motion_start(struct motion *m, void *zctx, const char *endpoint, struct inst
 /* Stop after the current job; the control thread then closes its end. */
 void motion_stop(struct motion *m);
 
-int64_t mono_ns(void);
-int64_t unix_ns(void);
 
 #endif

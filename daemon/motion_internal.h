@@ -10,6 +10,7 @@ struct ctx {
     void *sock;
     int64_t last_snap;
     struct job *running;
+    int tracing;       /* a wave runs: the trail gets the recorder's trace, not snapshots */
 };
 
 void motion_send(struct ctx *c, const struct motion_msg *msg, int wait);

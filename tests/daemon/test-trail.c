@@ -30,7 +30,7 @@ static void add(int64_t t_ns)
 {
     double p[3];
     at(t_ns, p);
-    trail_add(&T, t_ns, p);
+    trail_add(&T, t_ns, p, 0);
 }
 
 static void test_lookups_and_edges(void **x)
@@ -69,6 +69,32 @@ static void test_wrap(void **x)
     assert_true(fabs(p[0] - (double)(last - 500000) * 1e-7) < 1e-9);
     assert_int_equal(trail_at(&T, last - (int64_t)(TRAIL_N / 2 - 100) * 1000000, 2000000, p), 0);
     assert_int_equal(trail_at(&T, last - (int64_t)TRAIL_N * 1000000, 2000000, p), -1); /* gone */
+}
+
+/* A stage at rest stays where it was until it departs, however long the gap. */
+static void test_rest_until_departure(void **x)
+{
+    (void)x;
+    atomic_store(&T.n, 0);
+    double here[3] = {100, 50, 20}, p[3];
+    trail_add(&T, 1000000000, here, 1);
+    assert_int_equal(trail_at(&T, 5000000000, 25000000, p), 0); /* 4 s later, still at rest */
+    assert_true(p[0] == 100 && p[1] == 50 && p[2] == 20);
+    trail_depart(&T, 6000000000); /* a move is commanded */
+    assert_int_equal(trail_at(&T, 5999000000, 25000000, p), 0);
+    assert_true(p[0] == 100);
+    assert_int_equal(trail_at(&T, 6100000000, 25000000, p), -1); /* moving, nothing since */
+    double there[3] = {110, 50, 20};
+    trail_add(&T, 6020000000, there, 0);
+    assert_int_equal(trail_at(&T, 6010000000, 25000000, p), 0); /* motion: interpolated */
+    assert_true(fabs(p[0] - 105) < 1e-9);
+    trail_add(&T, 6200000000, there, 1); /* a hole of 180 ms while moving: no guess */
+    assert_int_equal(trail_at(&T, 6100000000, 25000000, p), -1);
+    assert_int_equal(trail_at(&T, 9000000000, 25000000, p), 0); /* at rest again */
+    assert_true(p[0] == 110);
+    trail_depart(&T, 9500000000);
+    trail_depart(&T, 9600000000); /* twice: the second adds nothing */
+    assert_int_equal((int)(atomic_load(&T.n)), 5);
 }
 
 static atomic_int stop;
@@ -116,6 +142,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_lookups_and_edges),
         cmocka_unit_test(test_wrap),
+        cmocka_unit_test(test_rest_until_departure),
         cmocka_unit_test(test_writer_races_reader),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
