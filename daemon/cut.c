@@ -30,7 +30,7 @@
 #define POLL_MS 2 /* how often a running cut is checked */
 
 struct run {
-    struct ctx *c;
+    struct motion_ctx *c;
     struct job *j;
     struct instrument *in;
     const struct prepared *P;
@@ -330,8 +330,9 @@ static void phase_watch(struct run *r)
             trip(r, CUT_ABORTED, 0, "%s", why[ab]);
             return;
         }
-        if (rc != FESLA_OK && atomic_load(&r->c->m->armed_until_ns) < now) {
-            trip(r, CUT_ABORTED, 0, "arming expired during the cut");
+        long long until = atomic_load(&r->c->m->armed_until_ns);
+        if (rc != FESLA_OK && until < now) {
+            trip(r, CUT_ABORTED, 0, "%s", until ? "arming expired during the cut" : "disarmed");
             return;
         }
         if (monitor(r, 1))
@@ -436,7 +437,7 @@ static void phase_collect(struct run *r)
     picker_record(r);
 }
 
-void run_cut(struct ctx *c, struct job *j)
+void run_cut(struct motion_ctx *c, struct job *j)
 {
     struct run r = {.c = c, .j = j, .in = c->m->in, .P = j->prep};
     j->ok = 1;

@@ -27,12 +27,12 @@ void job_free(struct job *j)
     free(j);
 }
 
-void motion_send(struct ctx *c, const struct motion_msg *msg, int wait)
+void motion_send(struct motion_ctx *c, const struct motion_msg *msg, int wait)
 {
     zmq_send(c->sock, msg, sizeof *msg, wait ? 0 : ZMQ_DONTWAIT);
 }
 
-int motion_report(struct ctx *c, int force, struct motion_msg *out)
+int motion_report(struct motion_ctx *c, int force, struct motion_msg *out)
 {
     int64_t now = fesla_now_ns();
     atomic_store(&c->m->heartbeat_ns, now);
@@ -66,7 +66,7 @@ int motion_report(struct ctx *c, int force, struct motion_msg *out)
     return 1;
 }
 
-void motion_fault(struct ctx *c, int code, const char *fmt, ...)
+void motion_fault(struct motion_ctx *c, int code, const char *fmt, ...)
 {
     instrument_beam_safe(c->m->in);
     c->m->in->stage->ops->safe(c->m->in->stage);
@@ -105,7 +105,7 @@ void motion_sleep_ns(int64_t ns)
         ;
 }
 
-int motion_settle(struct ctx *c, const double target[3], double tol, double timeout_ms,
+int motion_settle(struct motion_ctx *c, const double target[3], double tol, double timeout_ms,
                   double *off, struct fesla_derr *e)
 {
     struct fesla_stage *st = c->m->in->stage;
@@ -129,7 +129,7 @@ int motion_settle(struct ctx *c, const double target[3], double tol, double time
     }
 }
 
-static void run_move(struct ctx *c, struct job *j)
+static void run_move(struct motion_ctx *c, struct job *j)
 {
     struct fesla_stage *st = c->m->in->stage;
     struct fesla_derr e = {0, ""};
@@ -157,7 +157,7 @@ static void run_move(struct ctx *c, struct job *j)
     }
 }
 
-static void run_clear(struct ctx *c, struct job *j)
+static void run_clear(struct motion_ctx *c, struct job *j)
 {
     struct instrument *in = c->m->in;
     struct fesla_derr e = {0, ""};
@@ -205,7 +205,7 @@ static void set_realtime(struct motion *m)
 static void *motion_main(void *arg)
 {
     struct motion *m = arg;
-    struct ctx c = {.m = m};
+    struct motion_ctx c = {.m = m};
     set_realtime(m);
     c.sock = m->sock;
     motion_report(&c, 1, NULL);
@@ -215,7 +215,9 @@ static void *motion_main(void *arg)
         struct job *j = NULL;
         if ((it.revents & ZMQ_POLLIN) && zmq_recv(c.sock, &j, sizeof j, ZMQ_DONTWAIT) == sizeof j && j) {
             c.running = j;
-            if (j->kind == JOB_MOVE)
+            if (j->run)
+                j->run(&c, j);
+            else if (j->kind == JOB_MOVE)
                 run_move(&c, j);
             else if (j->kind == JOB_CUT)
                 run_cut(&c, j);

@@ -23,18 +23,22 @@
 #include <stdatomic.h>
 #include <stdint.h>
 
-enum job_kind { JOB_MOVE = 1, JOB_CUT, JOB_CLEAR_FAULT };
+enum job_kind { JOB_MOVE = 1, JOB_CUT, JOB_CLEAR_FAULT, JOB_OTHER /* has run() */ };
 enum cut_status { CUT_RUNNING = 0, CUT_DONE, CUT_ABORTED, CUT_FAILED };
 enum abort_reason { ABORT_NONE = 0, ABORT_CLIENT, ABORT_DISARMED, ABORT_EXPIRED, ABORT_FAULT,
                     ABORT_EXIT };
 
 struct daemon;
+struct motion_ctx;
 
 struct job {
     int kind;
     uint64_t token;                  /* the control thread's */
     /* control thread: the submitter's own ending (reply, keep the result), jobs.c */
     void (*complete)(struct daemon *d, struct job *j);
+    /* motion thread: what the job does, for kinds beyond move, cut and fault.clear (e.g. a
+     * stage identification); it gets the motion thread's helpers (motion_internal.h) */
+    void (*run)(struct motion_ctx *c, struct job *j);
     atomic_int abort;                /* enum abort_reason, set by the control thread */
     /* move */
     double target[3];

@@ -118,10 +118,12 @@ void supervisor_disarm(struct daemon *d, int reason)
 {
     if (!d->sup.armed_until_ns)
         return;
-    d->sup.armed_until_ns = 0;
-    atomic_store(&d->motion.armed_until_ns, 0);
+    /* the cut first, with its reason: the executor must not read the cleared arming as an
+     * expiry before it sees why */
     if (d->job && d->job->kind == JOB_CUT)
         supervisor_abort(d, reason);
+    d->sup.armed_until_ns = 0;
+    atomic_store(&d->motion.armed_until_ns, 0);
     for (struct pending *p = d->pending.head; p; p = p->next)
         if (p->kind == PENDING_CUT_PLAN)
             p->aborted = reason;
