@@ -307,7 +307,14 @@ struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
     }
     snprintf(w->name, sizeof w->name, "%s", name);
     w->refs = 1;
-    pthread_mutex_init(&w->mu, NULL);
+    /* priority inheritance: the physics holds mu for a whole batch, and a real-time caller (the
+     * daemon's motion thread) waiting on it must lift it above the load that keeps it off a
+     * CPU, or the caller waits as long as the physics is descheduled */
+    pthread_mutexattr_t ma;
+    pthread_mutexattr_init(&ma);
+    pthread_mutexattr_setprotocol(&ma, PTHREAD_PRIO_INHERIT);
+    pthread_mutex_init(&w->mu, &ma);
+    pthread_mutexattr_destroy(&ma);
     pthread_condattr_t ca;
     pthread_condattr_init(&ca);
     pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);

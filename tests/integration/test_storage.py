@@ -286,7 +286,9 @@ def test_stop_an_endless_run():
         p = prev[-1][1]
         import base64
         px = np.frombuffer(base64.b64decode(p["data"]), dtype="<u2")
-        assert px.size == p["width"] * p["height"] and px.mean() > 100, p
+        # a real image: the EM-CCD's bias (about 100 counts) and its noise, not zeros
+        assert px.size == p["width"] * p["height"] and px.mean() > 50 and px.std() > 0, \
+            (p["index"], px.mean(), px.std())
         c = read_run(r["path"])
         assert c["pages"] == r["frames"] == c["size_t"], (c, r)
 
