@@ -109,6 +109,12 @@ int daemon_open(struct daemon *d, char *err, size_t n)
         return -1; /* a daemon that cannot start its threads exits at once */
     }
     d->motion.started = 1;
+    /* ready means ready: the devices have been read once (a slow link answers in its time) */
+    for (int64_t until = fesla_now_ns() + 30000000000LL; !d->have_snap && fesla_now_ns() < until;) {
+        zmq_pollitem_t it = {d->motion_sock, 0, ZMQ_POLLIN, 0};
+        zmq_poll(&it, 1, 20);
+        on_motion(d);
+    }
     if (server_open(d, err, n) || subsystems_start(d, err, n)) {
         daemon_close(d);
         return -1;
