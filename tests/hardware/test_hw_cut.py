@@ -24,6 +24,16 @@ SHUTTER_EMU = os.environ.get("SHUTTER_EMU", "shutter-emu")
 ANCHOR = {"stage": [100, 100, 100]}
 
 
+def realtime():
+    """A device answers in its own time, whatever else the host does: the emulators run
+    SCHED_FIFO when permitted (below feslad's motion thread), so a busy machine does not make
+    a controller look silent to the daemon's 20 ms watch during a cut."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+    except (PermissionError, OSError):
+        pass
+
+
 class Emu:
     """An emulator process: its device (a pty path or a TCP port) and its log."""
 
@@ -31,7 +41,7 @@ class Emu:
         fd, self.log = tempfile.mkstemp(prefix="emu-", suffix=".log")
         os.close(fd)
         self.proc = subprocess.Popen([exe, "--log", self.log] + list(args), stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
+                                     stderr=subprocess.STDOUT, text=True, preexec_fn=realtime)
         line = self.proc.stdout.readline().split()
         assert len(line) == 2 and line[0] in ("PTY", "TCP"), (exe, args, line)
         self.kind, self.where = line
@@ -315,7 +325,7 @@ def test_make_safe_after_a_crash():
         try:
             d.ok("arm", seconds=60)
             d.sock.send_json({"id": 1, "cmd": "cut", "args": {"pattern": arc, "anchor": ANCHOR}})
-            end = time.time() + 5
+            end = time.time() + 120  # planning a 7 s cut takes its time on a busy machine
             while time.time() < end and "open 1" not in shutter_events(sh, settle=0.01):
                 pass
             d.proc.kill()
