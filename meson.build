@@ -11,6 +11,7 @@ jansson = dependency('jansson')
 add_project_arguments('-D_GNU_SOURCE', language: 'c')
 
 subdir('patterns')
+subdir('twin')
 subdir('drivers')
 subdir('daemon')
 subdir('client')

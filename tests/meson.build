@@ -12,6 +12,7 @@ devtest_inc = include_directories('.') # devtest.h: devices through the loader, 
 
 subdir('emulators')
 subdir('patterns')
+subdir('twin')
 subdir('drivers')
 subdir('daemon')
 subdir('integration')

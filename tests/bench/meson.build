@@ -13,3 +13,4 @@ bench_latency = executable('latency', 'latency.c',
 # stage identification: which excitation identifies best, through the sim driver's ABI
 bench_identify_excite = executable('identify-excite', 'identify-excite.c',
   include_directories: devtest_inc, dependencies: [loader_dep, patterns_dep, libm])
+bench_twin = executable('twin', 'twin.c', dependencies: twin_dep)
