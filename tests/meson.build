@@ -6,6 +6,7 @@ examples_dir = meson.project_source_root() / 'patterns' / 'examples'
 test_env = environment()
 test_env.set('FESLA_EXAMPLES', examples_dir)
 test_env.set('FESLA_PLAN', fesla_plan.full_path())
+test_env.set('FESLA_TWIN', fesla_twin.full_path())
 test_env.set('FESLAD', feslad.full_path())
 test_env.set('PYTHONDONTWRITEBYTECODE', '1')
 devtest_inc = include_directories('.') # devtest.h: devices through the loader, for C tests

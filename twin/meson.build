@@ -8,3 +8,7 @@ twin_lib = static_library('fesla-twin', twin_src,
 twin_dep = declare_dependency(link_with: twin_lib,
   include_directories: twin_inc,
   dependencies: [libm])
+
+fesla_twin = executable('fesla-twin', 'fesla-twin.c',
+  dependencies: [twin_dep, jansson],
+  install: true)
