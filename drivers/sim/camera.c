@@ -7,6 +7,11 @@
  * specimen, renders the ROI (binned) at the focal plane the stage puts in focus, and adds EM-CCD
  * noise (emccd.c). Frames wait in a small ring; a host that reads too slowly loses the oldest,
  * and read_frame says so. Injected faults drop every N-th frame or deliver frames late.
+ *
+ * Threads: the camera thread owns the render buffer and the noise tables while it exposes
+ * (busy, under mu); configure waits for that to end before it replaces them, and every start
+ * opens a new generation, so an exposure begun before a stop never lands in the next
+ * acquisition.
  */
 #include "emccd.h"
 #include "sim.h"
@@ -97,7 +102,8 @@ struct sim_camera {
     pthread_cond_t cv;
     pthread_t thread;
     bool thread_up, acquiring, stop;
-    bool exposing;          /* the camera thread renders outside mu: configure waits for it */
+    bool busy;              /* the camera thread is using lam, em and set */
+    uint64_t gen;           /* acquisitions started: an exposure of an older one is dropped */
     int64_t target, k;
     int64_t t_acq;
     int triggers;
@@ -187,19 +193,21 @@ static void *camera_thread(void *arg)
         double readout = c->o.readout_s * c->set.roi[3] / c->o.height;
         int64_t ready = t_s + (int64_t)((c->set.exposure_s + readout) * 1e9);
         int64_t k = c->k;
-        c->exposing = true;
+        uint64_t gen = c->gen;
+        size_t npx = (size_t)out_w(&c->set) * out_h(&c->set);
+        c->busy = true; /* configure waits until this exposure is done with lam and set */
         pthread_mutex_unlock(&c->mu);
         sleep_until(ready);
         struct slot tmp;
-        tmp.px = malloc((size_t)out_w(&c->set) * out_h(&c->set) * sizeof *tmp.px);
+        tmp.px = malloc(npx * sizeof *tmp.px);
         if (tmp.px)
             expose(c, t_s, tmp.px, &tmp.meta);
         if (c->o.slow_ms > 0)
             sleep_until(now_ns() + (int64_t)(c->o.slow_ms * 1e6));
         pthread_mutex_lock(&c->mu);
-        c->exposing = false;
+        c->busy = false;
         pthread_cond_broadcast(&c->cv);
-        if (!c->acquiring || c->stop) {
+        if (!c->acquiring || c->stop || gen != c->gen) { /* stopped, or a later acquisition */
             free(tmp.px);
             continue;
         }
@@ -342,13 +350,14 @@ static int camera_configure(struct fesla_camera *cam, const struct fesla_camera_
     if ((rc = check_settings(c, s, err)))
         return rc;
     pthread_mutex_lock(&c->mu);
+    /* a stop ends the acquisition, not the exposure in flight: wait for it to let go */
+    while (c->busy && !c->acquiring)
+        pthread_cond_wait(&c->cv, &c->mu);
     if (c->acquiring) {
         pthread_mutex_unlock(&c->mu);
         return fesla_fail(err, FESLA_E_BUSY, "%s: configure: acquiring; stop first", c->d.name);
     }
-    while (c->exposing) /* a frame of the stopped acquisition is still being rendered into lam */
-        pthread_cond_wait(&c->cv, &c->mu);
-    rc = apply_settings(c, s, err);
+    rc = apply_settings(c, s, err); /* under mu: the thread cannot start an exposure meanwhile */
     pthread_mutex_unlock(&c->mu);
     return rc;
 }
@@ -368,6 +377,7 @@ static int camera_start(struct fesla_camera *cam, int64_t frames, struct fesla_d
         return fesla_fail(err, FESLA_E_BUSY, "%s: start: already acquiring", c->d.name);
     }
     drain(c);
+    c->gen++;
     c->target = frames;
     c->k = 0;
     c->triggers = 0;

@@ -276,6 +276,33 @@ static void test_injected_faults(void **st)
     c->ops->destroy(c);
 }
 
+/* Issue 14: start/stop/configure/start in a loop. A stop ends the acquisition, not the exposure
+ * in flight; configure must not reallocate what that exposure still renders into, and a frame
+ * of the stopped acquisition must not arrive in the next one (its size and index would lie). */
+static void test_restart_loop(void **st)
+{
+    (void)st;
+    struct fesla_camera *c = CAMERA("cam-loop");
+    struct fesla_derr e;
+    struct fesla_frame f;
+    for (int k = 0; k < 60; k++) {
+        int w = k % 2 ? 512 : 256, h = k % 3 ? 512 : 128;
+        configure(c, 0.004, 0.035, 0, 0, w, h, 1, 100, FESLA_TRIGGER_INTERNAL);
+        assert_int_equal(c->ops->start(c, 0, &e), FESLA_OK);
+        if (k % 4 == 0) { /* read one: it is of this acquisition */
+            int rc = grab(c, &f, 3000);
+            assert_true(rc == FESLA_OK);
+            assert_int_equal(f.width, w);
+            assert_int_equal(f.height, h);
+            assert_int_equal(f.index, 0);
+        } else {
+            sleep_ms(k % 3 ? 1 : 7); /* stop while an exposure is being rendered */
+        }
+        assert_int_equal(c->ops->stop(c, &e), FESLA_OK);
+    }
+    c->ops->destroy(c);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -285,6 +312,7 @@ int main(void)
         cmocka_unit_test(test_specimen_and_a_visible_cut),
         cmocka_unit_test(test_software_trigger),
         cmocka_unit_test(test_injected_faults),
+        cmocka_unit_test(test_restart_loop),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
