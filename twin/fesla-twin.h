@@ -123,6 +123,11 @@ fesla_twin *fesla_twin_new(const fesla_twin_params *p, const fesla_twin_config *
                            fesla_twin_error *err);
 void fesla_twin_free(fesla_twin *t);
 
+/* Take over the state of src, an axisymmetric (n_azimuth 1) mean-field twin with the same
+ * parameters and n_polar: time, position, and P and the fronts copied into every sector (a
+ * stochastic dst draws each FG's state from P where it sits). A 3-D twin can so start from a
+ * cheap axisymmetric warm-up. */
+int fesla_twin_take_state(fesla_twin *dst, const fesla_twin *src, fesla_twin_error *err);
 /* Advance to time t_s (steps of dt; a last partial step lands on t_s exactly). */
 void fesla_twin_advance(fesla_twin *t, double t_s);
 /* A constant external force on the centrosome along y, pN (0 by default). */

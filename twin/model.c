@@ -345,6 +345,28 @@ void fesla_twin_free(fesla_twin *t)
     free(t);
 }
 
+int fesla_twin_take_state(fesla_twin *dst, const fesla_twin *src, fesla_twin_error *err)
+{
+    if (src->na != 1 || src->c.stochastic)
+        return twin_fail(err, "src", "must be an axisymmetric mean-field twin", "%d sectors",
+                         src->na);
+    if (src->n != dst->n || memcmp(&src->p, &dst->p, sizeof src->p))
+        return twin_fail(err, "src", "must have the same parameters and n_polar", "n_polar %d",
+                         src->n);
+    dst->t = src->t, dst->y = src->y, dst->v = src->v;
+    for (int k = 0; k < dst->na; k++) {
+        memcpy(dst->P + (size_t)k * dst->n, src->P, dst->n * sizeof *dst->P);
+        memcpy(dst->D + (size_t)k * dst->n, src->D, dst->n * sizeof *dst->D);
+    }
+    for (int f = 0; f < dst->nfg; f++) {
+        struct fg *g = &dst->fgs[f];
+        int i = (int)((1 - g->u) * dst->n / 2);
+        i = i < 0 ? 0 : i >= dst->n ? dst->n - 1 : i;
+        g->bound = twin_uniform(&dst->rng) < src->P[i];
+    }
+    return 0;
+}
+
 void fesla_twin_set_force(fesla_twin *t, double f) { t->f_ext = isfinite(f) ? f : 0; }
 
 void fesla_twin_advance(fesla_twin *t, double t_end)

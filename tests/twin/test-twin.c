@@ -438,6 +438,96 @@ static void test_one_sided_cut(void **st)
     fesla_twin_free(t);
 }
 
+/* Brute force: where does the ray from C along e first enter one of the voxels? */
+static double first_voxel(const double C[3], const double e[3], const double (*q)[3], size_t n,
+                          double a, double c)
+{
+    double best = INFINITY;
+    for (size_t v = 0; v < n; v++) {
+        double w[3] = {q[v][0] - C[0], q[v][1] - C[1], q[v][2] - C[2]};
+        double tc = w[0] * e[0] + w[1] * e[1] + w[2] * e[2];
+        if (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] - tc * tc > c * c) /* c >= a */
+            continue;
+        for (double l = 0; l < 20; l += 0.002) {
+            double x = C[0] + l * e[0] - q[v][0], y = C[1] + l * e[1] - q[v][1],
+                   z = C[2] + l * e[2] - q[v][2];
+            if ((x * x + y * y) / (a * a) + z * z / (c * c) <= 1) {
+                best = fmin(best, l);
+                break;
+            }
+        }
+    }
+    return best;
+}
+
+/* The fronts a cut leaves, ray by ray, against brute force, for random clusters of voxels
+ * around a displaced centrosome (the fast path only looks inside each voxel's cone). */
+static void test_sever_matches_brute_force(void **st)
+{
+    (void)st;
+    fesla_twin_params p = table_s1(300);
+    for (int trial = 0; trial < 6; trial++) {
+        fesla_twin_config c = grid(24, 0.1);
+        c.n_azimuth = trial % 2 ? 16 : 20;
+        double y0 = 4 * (urand() - 0.5);
+        fesla_twin *t = fesla_twin_new(&p, &c, y0, NULL);
+        size_t n = 40;
+        double q[40][3], centre[3] = {10 * (urand() - 0.5), y0 + 10 * (urand() - 0.5),
+                                      6 * (urand() - 0.5)};
+        for (size_t v = 0; v < n; v++)
+            for (int k = 0; k < 3; k++)
+                q[v][k] = centre[k] + 3 * (urand() - 0.5);
+        if (trial == 5)
+            q[0][0] = 0, q[0][1] = y0, q[0][2] = 0; /* one voxel on the centrosome itself */
+        fesla_twin_sever(t, (const double(*)[3])q, n, 0.25, 0.75);
+        double C[3] = {0, y0, 0};
+        int checked = 0;
+        for (int k = 0; k < c.n_azimuth; k++)
+            for (int j = 0; j < c.n_polar; j++) {
+                double u = 1 - (2.0 * j + 1) / c.n_polar, az = 2 * M_PI * (k + 0.5) / c.n_azimuth;
+                double e[3] = {sqrt(1 - u * u) * cos(az), u, sqrt(1 - u * u) * sin(az)};
+                double expect = fmin(first_voxel(C, e, (const double(*)[3])q, n, 0.25, 0.75),
+                                     fesla_twin_cortex_distance(t, e));
+                double got = fesla_twin_front(t, e);
+                if (fabs(got - expect) > 0.01)
+                    fail_msg("trial %d cell (%d, %d): front %.4f, brute force %.4f", trial, k, j,
+                             got, expect);
+                checked += expect < fesla_twin_cortex_distance(t, e);
+            }
+        assert_true(checked > 0);
+        fesla_twin_free(t);
+    }
+}
+
+/* A 3-D twin that takes over an axisymmetric one's state carries on exactly as it would. */
+static void test_take_state(void **st)
+{
+    (void)st;
+    fesla_twin_params p = table_s1(700);
+    fesla_twin_config a = grid(32, 0.1), b = a;
+    b.n_azimuth = 12;
+    fesla_twin *axi = fesla_twin_new(&p, &a, 2, NULL), *ref = fesla_twin_new(&p, &a, 2, NULL);
+    fesla_twin *td = fesla_twin_new(&p, &b, -1, NULL);
+    fesla_twin_advance(axi, 200);
+    fesla_twin_advance(ref, 200);
+    assert_int_equal(fesla_twin_take_state(td, axi, NULL), 0);
+    fesla_twin_advance(td, 260);
+    fesla_twin_advance(ref, 260);
+    fesla_twin_state x, y;
+    fesla_twin_state_get(td, &x);
+    fesla_twin_state_get(ref, &y);
+    assert_float_equal(x.t_s, 260, 1e-9);
+    assert_float_equal(x.y_um, y.y_um, 1e-9);
+    assert_float_equal(x.bound, y.bound, 1e-9);
+    /* and refuses what it cannot take */
+    fesla_twin_error e;
+    assert_int_equal(fesla_twin_take_state(axi, td, &e), -1);
+    p.M = 600;
+    fesla_twin *other = fesla_twin_new(&p, &b, 0, NULL);
+    assert_int_equal(fesla_twin_take_state(other, axi, &e), -1);
+    fesla_twin_free(axi), fesla_twin_free(ref), fesla_twin_free(td), fesla_twin_free(other);
+}
+
 /* Long runs and extreme parameters stay finite and inside the cell. */
 static void test_stability(void **st)
 {
@@ -526,6 +616,8 @@ int main(void)
         cmocka_unit_test(test_stochastic_matches_mean_field),
         cmocka_unit_test(test_cut_everything_and_regrowth),
         cmocka_unit_test(test_one_sided_cut),
+        cmocka_unit_test(test_sever_matches_brute_force),
+        cmocka_unit_test(test_take_state),
         cmocka_unit_test(test_stability),
         cmocka_unit_test(test_bad_input),
     };
