@@ -3,15 +3,18 @@
  * Frames come on time: in internal trigger, exposure k starts at acquisition start plus k
  * intervals (frame transfer: the next exposure runs during the readout); with a software
  * trigger, an exposure starts when triggered. After each exposure the camera thread looks the
- * stage's true position up at mid-exposure, applies the ablations delivered so far to the
- * specimen, renders the ROI (binned) at the focal plane the stage puts in focus, and adds EM-CCD
- * noise (emccd.c). Frames wait in a small ring; a host that reads too slowly loses the oldest,
- * and read_frame says so. Injected faults drop every N-th frame or deliver frames late.
+ * stage's true position up at mid-exposure, hands the pulses delivered so far (with their
+ * times) to the specimen, brings the specimen to mid-exposure (the living embryo moves in
+ * simulated time: twin_embryo.c), renders the ROI (binned) at the focal plane the stage puts
+ * in focus, and adds EM-CCD noise (emccd.c). Frames wait in a small ring; a host that reads too
+ * slowly loses the oldest, and read_frame says so. Injected faults drop every N-th frame or
+ * deliver frames late.
  *
- * Threads: the camera thread owns the render buffer and the noise tables while it exposes
- * (busy, under mu); configure waits for that to end before it replaces them, and every start
- * opens a new generation, so an exposure begun before a stop never lands in the next
- * acquisition.
+ * Threads: the camera thread owns the specimen, the render buffer and the noise tables while
+ * it exposes (busy, under mu); configure waits for that to end before it replaces them, and
+ * every start opens a new generation, so an exposure begun before a stop never lands in the
+ * next acquisition. While idle the thread still brings a living specimen along every half
+ * second, so it is never far behind when frames are wanted.
  */
 #include "emccd.h"
 #include "sim.h"
@@ -33,6 +36,10 @@ struct camera_opts {
     double qe, read_noise_e, cic, e_per_adu, bias_adu;
     int specimen;
     double flat_rate;
+    fesla_twin_params twin;
+    double twin_M_anterior, twin_dt, twin_y0_um, twin_warmup_s;
+    int64_t twin_n_polar, twin_n_azimuth;
+    int twin_stochastic;
     double voxel_lateral_um, voxel_axial_um;
     int64_t ring, seed;
     int64_t drop_every;
@@ -40,7 +47,7 @@ struct camera_opts {
 };
 
 static const char *const trigger_choices[] = {"internal", "software", NULL};
-static const char *const specimen_choices[] = {"embryo", "flat", "dark", NULL};
+static const char *const specimen_choices[] = {"embryo", "flat", "dark", "twin", NULL};
 
 #define O(f) offsetof(struct camera_opts, f)
 static const struct fesla_option_spec camera_spec[] = {
@@ -63,14 +70,45 @@ static const struct fesla_option_spec camera_spec[] = {
      "clock-induced charge, electrons per pixel per frame"},
     {"e_per_adu", FESLA_OPT_DOUBLE, O(e_per_adu), "12", 0.01, 1e5, NULL, "conversion gain"},
     {"bias_adu", FESLA_OPT_DOUBLE, O(bias_adu), "100", 0, 60000, NULL, "offset"},
-    {"specimen", FESLA_OPT_ENUM, O(specimen), "embryo", 0, 0, specimen_choices,
-     "what is under the objective: the synthetic embryo, a flat field, or darkness"},
+    {"specimen", FESLA_OPT_ENUM, O(specimen), "twin", 0, 0, specimen_choices,
+     "what is under the objective: a still embryo, a flat field, darkness, or the living "
+     "embryo whose spindle moves as the paper's model says (docs/twin.md)"},
     {"flat_rate", FESLA_OPT_DOUBLE, O(flat_rate), "200", 0, 1e8, NULL,
      "photons per pixel per second of the flat field"},
     {"voxel_lateral_um", FESLA_OPT_DOUBLE, O(voxel_lateral_um), "0.5", 0.01, 100, NULL,
      "ablation voxel, full lateral diameter"},
     {"voxel_axial_um", FESLA_OPT_DOUBLE, O(voxel_axial_um), "1.5", 0.01, 100, NULL,
      "ablation voxel, full axial diameter"},
+    /* the living embryo: Table S1 names (twin/, docs/twin.md) */
+    {"twin_W", FESLA_OPT_DOUBLE, O(twin.W), "15", 0.1, 1e4, NULL, "twin: cell radius, um"},
+    {"twin_Vg", FESLA_OPT_DOUBLE, O(twin.Vg), "0.5", 1e-9, 1e3, NULL, "twin: MT growth, um/s"},
+    {"twin_lambda", FESLA_OPT_DOUBLE, O(twin.lambda), "0.025", 0, 1e3, NULL,
+     "twin: catastrophe rate, 1/s"},
+    {"twin_gamma", FESLA_OPT_DOUBLE, O(twin.gamma), "475", 1e-9, 1e9, NULL,
+     "twin: MT nucleation rate, 1/s"},
+    {"twin_kappa", FESLA_OPT_DOUBLE, O(twin.kappa), "0.08", 1e-9, 1e3, NULL,
+     "twin: MT detachment rate, 1/s"},
+    {"twin_r", FESLA_OPT_DOUBLE, O(twin.r), "0.65", 1e-9, 1e4, NULL,
+     "twin: force-generator capture radius, um"},
+    {"twin_f0", FESLA_OPT_DOUBLE, O(twin.f0), "10", 1e-9, 1e6, NULL,
+     "twin: pull of one force generator, pN"},
+    {"twin_eta", FESLA_OPT_DOUBLE, O(twin.eta), "150", 1e-9, 1e9, NULL,
+     "twin: centrosome drag, pN s/um"},
+    {"twin_M", FESLA_OPT_DOUBLE, O(twin.M), "700", 0, 1e7, NULL,
+     "twin: force generators of the posterior cortex"},
+    {"twin_M_anterior", FESLA_OPT_DOUBLE, O(twin_M_anterior), "520", 0, 1e7, NULL,
+     "twin: force generators of the anterior cortex"},
+    {"twin_stochastic", FESLA_OPT_BOOL, O(twin_stochastic), "false", 0, 0, NULL,
+     "twin: discrete force generators (noisy) instead of the mean-field model"},
+    {"twin_n_polar", FESLA_OPT_INT, O(twin_n_polar), "48", 4, 512, NULL,
+     "twin: polar bands of the cortex"},
+    {"twin_n_azimuth", FESLA_OPT_INT, O(twin_n_azimuth), "32", 1, 128, NULL,
+     "twin: sectors about the axis of motion (a one-sided cut needs several)"},
+    {"twin_dt", FESLA_OPT_DOUBLE, O(twin_dt), "0.1", 0.001, 1, NULL, "twin: time step, s"},
+    {"twin_y0_um", FESLA_OPT_DOUBLE, O(twin_y0_um), "3", -100, 100, NULL,
+     "twin: posterior start before the warm-up (the anterior starts opposite)"},
+    {"twin_warmup_s", FESLA_OPT_DOUBLE, O(twin_warmup_s), "300", 0, 1e5, NULL,
+     "twin: simulated before the camera's t = 0, so the spindle is already oscillating"},
     {"ring", FESLA_OPT_INT, O(ring), "8", 2, 4096, NULL, "frames buffered for the host"},
     {"seed", FESLA_OPT_INT, O(seed), "1", 0, 1e18, NULL, "noise seed"},
     {"fault_drop_every", FESLA_OPT_INT, O(drop_every), "0", 0, 1e9, NULL,
@@ -97,12 +135,13 @@ struct sim_camera {
     uint64_t rng;
     float *lam;
     size_t seen_abl;
+    int64_t t0_ns;          /* the specimen's clock starts here */
     /* acquisition, guarded by mu */
     pthread_mutex_t mu;
     pthread_cond_t cv;
     pthread_t thread;
     bool thread_up, acquiring, stop;
-    bool busy;              /* the camera thread is using lam, em and set */
+    bool busy;              /* the camera thread is using spec, lam, em and set */
     uint64_t gen;           /* acquisitions started: an exposure of an older one is dropped */
     int64_t target, k;
     int64_t t_acq;
@@ -128,28 +167,40 @@ static void sleep_until(int64_t t)
 static int out_w(const struct fesla_camera_settings *s) { return s->roi[2] / s->binning; }
 static int out_h(const struct fesla_camera_settings *s) { return s->roi[3] / s->binning; }
 
-/* Render and add noise for an exposure starting at t_s. Called without mu held. */
-static void expose(struct sim_camera *c, int64_t t_s, uint16_t *px, struct fesla_frame *meta)
+/* Hand the pulses delivered since last time (with their times) to the specimen and bring it to
+ * t_ns; the stage's true position then into stage[] and its focus origin into origin[].
+ * Camera thread, busy, without mu. */
+static void sync_specimen(struct sim_camera *c, int64_t t_ns, double stage[3], double origin[3])
 {
     struct sim_world *w = c->d.w;
-    const struct fesla_camera_settings *s = &c->set;
-    int64_t mid = t_s + (int64_t)(s->exposure_s * 0.5e9);
-    double stage[3], origin[3];
     pthread_mutex_lock(&w->mu);
-    world_position_at(w, mid, stage);
-    memcpy(origin, w->specimen_origin_stage, sizeof origin);
+    world_position_at(w, t_ns, stage);
+    memcpy(origin, w->specimen_origin_stage, sizeof w->specimen_origin_stage);
     size_t n = w->nabl - c->seen_abl;
     double(*q)[3] = n ? malloc(n * sizeof *q) : NULL;
-    if (q) {
-        for (size_t i = 0; i < n; i++)
+    double *t = n ? malloc(n * sizeof *t) : NULL;
+    if (q && t) {
+        for (size_t i = 0; i < n; i++) {
             memcpy(q[i], w->abl[c->seen_abl + i].q, sizeof q[i]);
+            t[i] = (w->abl[c->seen_abl + i].t_ns - c->t0_ns) * 1e-9;
+        }
         c->seen_abl = w->nabl;
     }
     pthread_mutex_unlock(&w->mu);
-    if (q) {
-        specimen_ablate(c->spec, (const double(*)[3])q, n, c->o.voxel_lateral_um, c->o.voxel_axial_um);
-        free(q);
-    }
+    if (q && t)
+        specimen_ablate(c->spec, (const double(*)[3])q, t, n, c->o.voxel_lateral_um,
+                        c->o.voxel_axial_um);
+    free(q), free(t);
+    specimen_advance(c->spec, (t_ns - c->t0_ns) * 1e-9);
+}
+
+/* Render and add noise for an exposure starting at t_s. Camera thread, busy, without mu. */
+static void expose(struct sim_camera *c, int64_t t_s, uint16_t *px, struct fesla_frame *meta)
+{
+    const struct fesla_camera_settings *s = &c->set;
+    int64_t mid = t_s + (int64_t)(s->exposure_s * 0.5e9);
+    double stage[3], origin[3];
+    sync_specimen(c, mid, stage, origin);
     /* the focus is fixed in the microscope; the stage carries the specimen under it */
     double pix = c->o.pixel_um, bp = pix * s->binning;
     double fx = origin[0] - stage[0], fy = origin[1] - stage[1], fz = origin[2] - stage[2];
@@ -170,13 +221,30 @@ static void expose(struct sim_camera *c, int64_t t_s, uint16_t *px, struct fesla
     memcpy(meta->stage_um, stage, sizeof stage);
 }
 
+/* Idle: a living specimen is brought along every half second (never while exposing). */
+static void idle(struct sim_camera *c)
+{
+    int64_t until = now_ns() + 500000000;
+    struct timespec ts = {until / 1000000000, until % 1000000000};
+    if (pthread_cond_timedwait(&c->cv, &c->mu, &ts) != ETIMEDOUT || c->acquiring || c->stop ||
+        c->o.specimen != SPECIMEN_TWIN)
+        return;
+    c->busy = true;
+    pthread_mutex_unlock(&c->mu);
+    double stage[3], origin[3];
+    sync_specimen(c, now_ns(), stage, origin);
+    pthread_mutex_lock(&c->mu);
+    c->busy = false;
+    pthread_cond_broadcast(&c->cv);
+}
+
 static void *camera_thread(void *arg)
 {
     struct sim_camera *c = arg;
     pthread_mutex_lock(&c->mu);
     while (!c->stop) {
         if (!c->acquiring) {
-            pthread_cond_wait(&c->cv, &c->mu);
+            idle(c);
             continue;
         }
         int64_t t_s;
@@ -501,8 +569,27 @@ static int camera_create(const struct fesla_host *host, const char *name,
     c->rng = (uint64_t)c->o.seed * 0x9e3779b97f4a7c15ull + 1;
     c->nring = (int)c->o.ring;
     c->ring = calloc(c->nring, sizeof *c->ring);
+    c->t0_ns = now_ns();
+    fesla_twin_error te = {"", "", ""};
+    struct specimen_twin_opts to;
+    specimen_twin_opts_default(&to);
+    to.posterior = c->o.twin;
+    to.M_anterior = c->o.twin_M_anterior;
+    to.grid.n_polar = (int)c->o.twin_n_polar, to.grid.n_azimuth = (int)c->o.twin_n_azimuth;
+    to.grid.dt = c->o.twin_dt, to.grid.stochastic = c->o.twin_stochastic;
+    to.y0_posterior = c->o.twin_y0_um, to.y0_anterior = -c->o.twin_y0_um;
+    to.warmup_s = c->o.twin_warmup_s;
     c->spec = specimen_new(c->o.specimen, c->o.flat_rate / (c->o.pixel_um * c->o.pixel_um),
-                           (uint64_t)c->o.seed);
+                           (uint64_t)c->o.seed, &to, &te);
+    if (!c->spec && te.field[0]) {
+        rc = fesla_fail(err, FESLA_E_INVALID, "%s: twin_%s%s: %s (got %s)", name, te.field,
+                        strcmp(te.field, "y0") ? "" : "_um", te.problem, te.value);
+        free(c->ring);
+        pthread_mutex_destroy(&c->mu), pthread_cond_destroy(&c->cv);
+        sim_dev_fini(&c->d);
+        free(c);
+        return rc;
+    }
     struct fesla_camera_settings s = {c->o.exposure_ms * 1e-3, c->o.interval_ms * 1e-3,
                                       {0, 0, (int)c->o.width, (int)c->o.height}, 1, c->o.em_gain,
                                       c->o.trigger};

@@ -105,7 +105,7 @@ static void log_pulse(struct sim_world *w, int64_t t, const double pos[3], int d
     w->plog_count++;
 }
 
-static void ablate(struct sim_world *w, const double stage[3])
+static void ablate(struct sim_world *w, const double stage[3], int64_t t_ns)
 {
     if (w->nabl == w->abl_cap) {
         size_t cap = w->abl_cap ? 2 * w->abl_cap : 4096;
@@ -118,6 +118,7 @@ static void ablate(struct sim_world *w, const double stage[3])
     /* the stage moves the specimen: the focus sits at origin_stage - stage in its frame */
     for (int k = 0; k < 3; k++)
         w->abl[w->nabl].q[k] = w->specimen_origin_stage[k] - stage[k];
+    w->abl[w->nabl].t_ns = t_ns;
     w->nabl++;
 }
 
@@ -151,7 +152,7 @@ static void pulses(struct sim_world *w, int64_t n)
         if (open) {
             w->delivered++;
             if (w->has_stage)
-                ablate(w, pos);
+                ablate(w, pos, t);
         }
         log_pulse(w, t, pos, open);
     }

@@ -42,7 +42,8 @@ struct sim_switch {
 };
 
 struct sim_ablation {
-    double q[3]; /* specimen coordinates, um */
+    double q[3];  /* specimen coordinates, um */
+    int64_t t_ns; /* when the pulse landed (CLOCK_MONOTONIC): a living specimen changes */
 };
 
 struct sim_world {

@@ -2,9 +2,9 @@
 bench_plan = executable('plan', 'plan.c', dependencies: patterns_dep)
 bench_sim_camera = executable('sim-camera', 'sim-camera.c',
   '../../drivers/sim/specimen.c', '../../drivers/sim/emccd.c', '../../drivers/sim/world.c',
-  sim_truth_src,
+  '../../drivers/sim/draw.c', '../../drivers/sim/twin_embryo.c', sim_truth_src,
   include_directories: [driver_inc, include_directories('../../drivers/sim')],
-  dependencies: [patterns_dep, driver_util_dep, dependency('threads')])
+  dependencies: [patterns_dep, driver_util_dep, twin_dep, dependency('threads')])
 bench_storage = executable('storage', 'storage.c', '../../daemon/store_hdf5.c',
   '../../daemon/store_tiff.c', include_directories: include_directories('../../daemon'),
   dependencies: [dependency('hdf5', language: 'c'), dependency('libtiff-4'), dependency('zlib')])

@@ -4,7 +4,8 @@
  * and adding EM-CCD noise (drivers/sim/specimen.c, emccd.c, linked here as they are in the
  * module). Reported: CPU time per frame, p50 and p99 over repeats, for a 512x512 frame and a
  * 128x128 ROI, with the stage still (the cached texture is reused) and moving (shifted every
- * frame, re-rendered whenever it leaves the texture or refocuses), and the noise alone.
+ * frame, re-rendered whenever it leaves the texture or refocuses), the noise alone, and the
+ * living embryo (the twin stepped 0.1 s per frame, its moving parts drawn every frame).
  * Goal: <= 1 ms per 512x512 frame on one core; python-microscope's simulated camera takes ~5 ms.
  */
 #include "emccd.h"
@@ -32,7 +33,7 @@ static int cmp(const void *a, const void *b)
 static void run(const char *label, int w, int h, int mode, int reps)
 {
     double pix = 0.267;
-    struct specimen *s = specimen_new(SPECIMEN_EMBRYO, 0, 1);
+    struct specimen *s = specimen_new(mode == 3 ? SPECIMEN_TWIN : SPECIMEN_EMBRYO, 0, 1, NULL, NULL);
     struct emccd em = {0};
     struct emccd_params p = {300, 40, 12, 100, 1};
     emccd_build(&em, &p, 5000);
@@ -46,6 +47,8 @@ static void run(const char *label, int w, int h, int mode, int reps)
         double dx = mode == 1 ? 0.1 * r : 0, dz = mode == 1 ? 0.05 * (r % 40) : 0;
         double x0 = -w / 2.0 * pix + dx, y0 = -h / 2.0 * pix;
         double t0 = now();
+        if (mode == 3)
+            specimen_advance(s, 0.1 * r);
         if (mode != 2)
             specimen_render(s, x0, y0, pix, w, h, dz, lam);
         else if (r == 0)
@@ -73,5 +76,7 @@ int main(int argc, char **argv)
     run("still stage: render + noise", 128, 128, 0, reps);
     run("moving stage: render + noise", 128, 128, 1, reps);
     run("noise only", 512, 512, 2, reps);
+    run("living embryo: twin + render + noise", 512, 512, 3, reps);
+    run("living embryo: twin + render + noise", 128, 128, 3, reps);
     return 0;
 }

@@ -14,9 +14,10 @@ test('serial', executable('test-serial', 'test-serial.c', dependencies: [driver_
   suite: 'drivers', env: drivers_env)
 test('loader', executable('test-loader', 'test-loader.c', dependencies: [loader_dep, cmocka]),
   suite: 'drivers', env: drivers_env, depends: [sim_module, bad_abi, no_entry])
-foreach t : ['sim-stage', 'sim-shutter', 'sim-gate', 'sim-camera', 'sim-plan', 'sim-identify']
+foreach t : ['sim-stage', 'sim-shutter', 'sim-gate', 'sim-camera', 'sim-plan', 'sim-identify',
+           'sim-twin']
   test(t, executable('test-' + t, 'test-' + t + '.c', include_directories: devtest_inc,
-      dependencies: [loader_dep, patterns_dep, cmocka, libm, dependency('threads')]),
+      dependencies: [loader_dep, patterns_dep, twin_dep, cmocka, libm, dependency('threads')]),
     suite: 'drivers', env: drivers_env, depends: sim_module, timeout: 120)
 endforeach
 test('feslad-drivers', python, args: files('test_feslad_drivers.py'), suite: 'drivers',

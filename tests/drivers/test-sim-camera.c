@@ -166,7 +166,7 @@ static void test_specimen_and_a_visible_cut(void **st)
     struct fesla_stage *s = DEV(FESLA_KIND_STAGE, "cam-cut", "noise_um=0");
     struct fesla_gate *g = DEV(FESLA_KIND_GATE, "cam-cut");
     struct fesla_shutter *sh = DEV(FESLA_KIND_SHUTTER, "cam-cut", "lease_ms=0");
-    struct fesla_camera *c = CAMERA("cam-cut", "em_gain=30");
+    struct fesla_camera *c = CAMERA("cam-cut", "em_gain=30", "specimen=embryo");
     struct fesla_derr e;
     configure(c, 0.02, 0.05, 0, 0, 512, 512, 1, 30, FESLA_TRIGGER_SOFTWARE);
     assert_int_equal(c->ops->start(c, 0, &e), FESLA_OK);
