@@ -569,7 +569,6 @@ static int camera_create(const struct fesla_host *host, const char *name,
     c->rng = (uint64_t)c->o.seed * 0x9e3779b97f4a7c15ull + 1;
     c->nring = (int)c->o.ring;
     c->ring = calloc(c->nring, sizeof *c->ring);
-    c->t0_ns = now_ns();
     fesla_twin_error te = {"", "", ""};
     struct specimen_twin_opts to;
     specimen_twin_opts_default(&to);
@@ -581,6 +580,7 @@ static int camera_create(const struct fesla_host *host, const char *name,
     to.warmup_s = c->o.twin_warmup_s;
     c->spec = specimen_new(c->o.specimen, c->o.flat_rate / (c->o.pixel_um * c->o.pixel_um),
                            (uint64_t)c->o.seed, &to, &te);
+    c->t0_ns = now_ns(); /* the specimen's t = 0: made (and warmed up) now */
     if (!c->spec && te.field[0]) {
         rc = fesla_fail(err, FESLA_E_INVALID, "%s: twin_%s%s: %s (got %s)", name, te.field,
                         strcmp(te.field, "y0") ? "" : "_um", te.problem, te.value);

@@ -66,8 +66,9 @@ static void splat(const struct grid *g, double fx, double fy, double v)
 }
 
 void draw_mt(const struct grid *g, const double c[3], const double d[3], double a, double b,
-             double bright, double fade)
+             double bright, double fade, double rise)
 {
+    double a0 = a; /* where it starts, for the rise */
     double zcut = 3 * SIGMA_Z, step = g->pix, zf = g->zf;
     /* only the stretch within the focal depth */
     if (fabs(d[2]) > 1e-9) {
@@ -91,13 +92,14 @@ void draw_mt(const struct grid *g, const double c[3], const double d[3], double 
     double px = (c[0] + a * d[0] - g->x0) / g->pix - 0.5, py = (c[1] + a * d[1] - g->y0) / g->pix - 0.5;
     double dpx = d[0] * step / g->pix, dpy = d[1] * step / g->pix;
     for (double l = a; l < b; l += step) {
-        splat(g, px, py, amp * w * dec);
+        double up = rise > 0 && l - a0 < rise ? (l - a0) / rise : 1;
+        splat(g, px, py, amp * w * dec * up);
         px += dpx, py += dpy;
         w *= r, r *= q, dec *= ddec;
     }
 }
 
-void draw_spot(const struct grid *g, const double c[3])
+void draw_spot(const struct grid *g, const double c[3], double rate)
 {
     double pix = g->pix, wz = exp(-0.5 * sqr_((c[2] - g->zf) / (2 * SIGMA_Z)));
     int r = (int)ceil(3 * CENTRO_SIGMA / pix);
@@ -107,7 +109,7 @@ void draw_spot(const struct grid *g, const double c[3])
             if (i >= 0 && j >= 0 && i < g->w && j < g->h) {
                 double d2 = (sqr_(i - cx) + sqr_(j - cy)) * pix * pix;
                 g->px[(size_t)j * g->w + i] +=
-                    (float)(RATE_CENTRO * pix * pix * wz * exp(-d2 / (2 * sqr_(CENTRO_SIGMA))));
+                    (float)(rate * pix * pix * wz * exp(-d2 / (2 * sqr_(CENTRO_SIGMA))));
             }
 }
 

@@ -29,11 +29,12 @@ double draw_to_cortex(const double c[3], const double d[3]);
 /* Fill g with the embryo's section at zf: dim outside, cytoplasm inside, a soft edge. */
 void draw_cytoplasm(const struct grid *g);
 /* Add a microtubule from c along unit d over lengths [a, b], of relative brightness bright,
- * fading as exp(-l / fade) along it (fade = INFINITY: no fading). */
+ * fading as exp(-l / fade) along it (fade = INFINITY: no fading) and rising linearly from 0
+ * at a over the first `rise` um (0: at once). */
 void draw_mt(const struct grid *g, const double c[3], const double d[3], double a, double b,
-             double bright, double fade);
-/* Add a centrosome: a bright 3-D spot at c. */
-void draw_spot(const struct grid *g, const double c[3]);
+             double bright, double fade, double rise);
+/* Add a centrosome: a bright 3-D spot at c, `rate` photons/s/um^2 at its peak. */
+void draw_spot(const struct grid *g, const double c[3], double rate);
 /* out (w x h pixels of size tex->pix, the first at x0, y0) = tex shifted bilinearly;
  * outside tex, the slide. */
 void draw_shift(const struct grid *tex, double x0, double y0, int w, int h, float *out);

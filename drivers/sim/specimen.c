@@ -216,9 +216,9 @@ static int build_texture(struct specimen *s, double x0, double y0, int w, int h,
     draw_cytoplasm(&s->tex);
     if (s->kind == SPECIMEN_EMBRYO) {
         for (int m = 0; m < s->nmt; m++) /* from outside the centrosome's core */
-            draw_mt(&s->tex, s->mts[m].c, s->mts[m].d, 0.5, s->mts[m].cut, s->mts[m].bright, 25);
+            draw_mt(&s->tex, s->mts[m].c, s->mts[m].d, 0.5, s->mts[m].cut, s->mts[m].bright, 25, 0);
         for (int c = 0; c < 2; c++)
-            draw_spot(&s->tex, s->centro[c]);
+            draw_spot(&s->tex, s->centro[c], RATE_CENTRO);
     }
     s->tversion = s->version;
     s->tvalid = true;
@@ -231,7 +231,8 @@ double specimen_max_rate(const struct specimen *s, double pix)
         return s->flat_rate * pix * pix;
     if (s->kind == SPECIMEN_DARK)
         return 0;
-    return (RATE_CENTRO + RATE_CYTO) * pix * pix + 6 * RATE_MT * pix;
+    double spot = s->kind == SPECIMEN_TWIN ? 2 * RATE_CENTRO : RATE_CENTRO; /* twin_embryo.c */
+    return (spot + RATE_CYTO) * pix * pix + 6 * RATE_MT * pix;
 }
 
 int specimen_render(struct specimen *s, double x0, double y0, double pix, int w, int h, double zf,

@@ -34,6 +34,13 @@
 #define DRAWN 600
 #define SPINDLE 60
 #define BATCH_S 0.01
+/* The look: a compact, bright centrosome (as with a gamma-tubulin marker), its MTs emerging
+ * from its surface and brightening over the first micrometres, where in a real aster they are
+ * too dense to tell apart. Drawn from the centre, 600 MTs would outshine the centrosome and
+ * shift its apparent centre by tens of nanometres at random. */
+#define MT_START 0.8
+#define MT_RISE 2.5
+#define SPOT_RATE (2 * RATE_CENTRO)
 
 enum { GROWING, BOUND };
 
@@ -278,11 +285,11 @@ void twin_embryo_draw(const struct twin_embryo *e, const struct grid *g)
             const struct drawn *m = &e->s[k].mt[i];
             /* the twin's cortex is a sphere; the picture ends at the embryo's outline */
             double len = fmin(m->len, draw_to_cortex(C[k], m->d));
-            draw_mt(g, C[k], m->d, 0.5, len, m->bright, INFINITY);
+            draw_mt(g, C[k], m->d, MT_START, len, m->bright, INFINITY, MT_RISE);
         }
-        draw_spot(g, C[k]);
+        draw_spot(g, C[k], SPOT_RATE);
     }
-    for (int i = 0; i < SPINDLE; i++) { /* pole to pole, half of them from each side */
+    for (int i = 0; i < SPINDLE; i++) { /* pole to pole, from outside each pole's core */
         double a[3] = {C[0][0], C[0][1] + 0.3 * e->spindle[i][0], C[0][2] + 0.3 * e->spindle[i][1]};
         double b[3] = {C[1][0], C[1][1] + e->spindle[i][0], C[1][2] + e->spindle[i][1]}, d[3];
         double L = 0;
@@ -291,6 +298,7 @@ void twin_embryo_draw(const struct twin_embryo *e, const struct grid *g)
         L = sqrt(L);
         for (int x = 0; x < 3; x++)
             d[x] /= L;
-        draw_mt(g, a, d, 0, L * (i % 2 ? 0.55 : 1.0), 1.2, 25);
+        double from = i % 2 ? 0 : 0.45 * L, to = i % 2 ? 0.55 * L : L;
+        draw_mt(g, a, d, fmax(from, MT_START), fmin(to, L - MT_START), 1.2, INFINITY, MT_RISE);
     }
 }

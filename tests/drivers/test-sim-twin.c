@@ -106,36 +106,51 @@ static int grab(struct fesla_camera *c, struct fesla_frame *f)
 static void test_camera_films_the_twin(void **st)
 {
     (void)st;
-    devtest_loader(); /* the modules scanned first: t0 is then the camera's creation */
+    devtest_loader(); /* the modules scanned first */
+    /* the camera's clock starts somewhere inside its creation: [t0, t1] */
     int64_t t0 = now_ns();
     struct fesla_camera *c = (struct fesla_camera *)DEV(FESLA_KIND_CAMERA, "twin-film");
+    int64_t t1 = now_ns();
     fesla_twin *post = reference(700, 3), *ant = reference(520, -3);
     struct fesla_derr e;
     configure(c, 0.02, 0.1);
     sleep_ms(1200); /* idle: the embryo lives on */
     assert_int_equal(c->ops->start(c, 30, &e), FESLA_OK);
     struct fesla_frame f;
-    double err2[2] = {0, 0}, lo = 1e9, hi = -1e9, xpost = 0;
+    double t[30], gy[2][30], xpost = 0;
     for (int k = 0; k < 30; k++) {
         int rc = grab(c, &f);
         assert_true(rc == FESLA_OK || rc == FESLA_E_OVERRUN);
-        double t = (f.t_start_ns + f.exposure_s * 0.5e9 - t0) * 1e-9;
-        double yp = ref_y(post, t), ya = ref_y(ant, t);
-        double xp, xa;
-        double gp = locate_y(&f, 256, 256 + (int)lround(yp / PIX), 6, &xp);
-        double ga = locate_y(&f, 256 - 45, 256 + (int)lround(ya / PIX), 6, &xa);
-        err2[0] += (gp - yp) * (gp - yp) / 30, err2[1] += (ga - ya) * (ga - ya) / 30;
-        lo = fmin(lo, yp), hi = fmax(hi, yp);
+        t[k] = (f.t_start_ns + f.exposure_s * 0.5e9 - t0) * 1e-9;
+        double yp = ref_y(post, t[k]), ya = ref_y(ant, t[k]), xp, xa;
+        gy[1][k] = locate_y(&f, 256, 256 + (int)lround(yp / PIX), 6, &xp);
+        gy[0][k] = locate_y(&f, 256 - 45, 256 + (int)lround(ya / PIX), 6, &xa);
         xpost += xp / 30;
-        if (k % 10 == 0)
-            printf("# t %.2f s: posterior %.3f um (model %.3f), anterior %.3f (model %.3f), x %.2f %.2f\n",
-                   t, gp, yp, ga, ya, xp, xa);
     }
-    printf("# rms: posterior %.3f um, anterior %.3f um; posterior moved %.2f um\n", sqrt(err2[0]),
-           sqrt(err2[1]), hi - lo);
+    /* the best start within [t0, t1], then the errors */
+    double best = INFINITY, err2[2] = {0, 0}, lo = 1e9, hi = -1e9, span = (t1 - t0) * 1e-9;
+    fesla_twin *ref[2] = {ant, post};
+    for (double d = 0; d <= span + 1e-9; d += fmax(span / 40, 1e-4)) {
+        double s2[2] = {0, 0};
+        for (int a = 0; a < 2; a++) {
+            fesla_twin_free(ref[a]);
+            ref[a] = reference(a ? 700 : 520, a ? 3 : -3);
+            for (int k = 0; k < 30; k++) {
+                double m = ref_y(ref[a], t[k] - d);
+                s2[a] += (gy[a][k] - m) * (gy[a][k] - m) / 30;
+                if (a)
+                    lo = fmin(lo, m), hi = fmax(hi, m);
+            }
+        }
+        if (s2[0] + s2[1] < best)
+            best = s2[0] + s2[1], err2[0] = s2[0], err2[1] = s2[1];
+    }
+    ant = ref[0], post = ref[1];
+    printf("# rms: posterior %.3f um, anterior %.3f um (clock start within %.0f ms); moved %.2f um\n",
+           sqrt(err2[1]), sqrt(err2[0]), span * 1e3, hi - lo);
     assert_true(hi - lo > 0.5);      /* it moves */
-    assert_true(sqrt(err2[0]) < 0.1); /* as the model does */
-    assert_true(sqrt(err2[1]) < 0.1);
+    assert_true(sqrt(err2[0]) < 0.05); /* as the model does */
+    assert_true(sqrt(err2[1]) < 0.05);
     assert_true(fabs(xpost) < 0.1); /* along y only */
     c->ops->destroy(c);
     fesla_twin_free(post), fesla_twin_free(ant);
@@ -148,8 +163,9 @@ static void test_cut_below_moves_it_up(void **st)
     struct fesla_stage *s = DEV(FESLA_KIND_STAGE, "twin-cut", "noise_um=0");
     struct fesla_gate *g = DEV(FESLA_KIND_GATE, "twin-cut");
     struct fesla_shutter *sh = DEV(FESLA_KIND_SHUTTER, "twin-cut", "lease_ms=0");
-    int64_t t0 = now_ns();
+    int64_t ta = now_ns();
     struct fesla_camera *c = (struct fesla_camera *)DEV(FESLA_KIND_CAMERA, "twin-cut");
+    int64_t t0 = (ta + now_ns()) / 2, slack_ns = (now_ns() - ta) / 2; /* its clock's start */
     fesla_twin *post = reference(700, 3);
     struct fesla_derr e;
     configure(c, 0.02, 0.1);
@@ -197,8 +213,8 @@ static void test_cut_below_moves_it_up(void **st)
         if (!home) /* out of focus, or moving */
             continue;
         dev = locate_y(&f, px, py, 20, NULL) + sy - yp;
-        if (t < t_cut - 0.05)
-            assert_true(fabs(dev) < 0.15); /* before the cut: as the model */
+        if (t < t_cut - 0.05) /* before the cut: as the model (within its clock's slack) */
+            assert_true(fabs(dev) < 0.1 + 1.5 * slack_ns * 1e-9);
     }
     printf("# 3 s after the cut the centrosome is %.2f um above the uncut model\n", dev);
     assert_true(dev > 0.5);
