@@ -128,8 +128,13 @@ def dark_edge(before, after, centre, um_per_px, sector):
     return edges[k] + 0.25, prof
 
 
+# what went dark is read off a still embryo (the default sim specimen, the living one, moves)
+STILL = "".join("[%s]\ndriver = sim\nworld = v\n" % s for s in ("stage", "shutter", "gate")) + \
+    "[camera]\ndriver = sim\nworld = v\nspecimen = embryo\n"
+
+
 def test_a_users_session():
-    with Daemon() as d, fesla.Client(d.command, d.events) as c:
+    with Daemon(STILL) as d, fesla.Client(d.command, d.events) as c:
         v = View(d)
         drv = browser()
         try:
