@@ -75,7 +75,7 @@ static void test_roi_binning_and_errors(void **st)
     struct fesla_camera *c = CAMERA("cam-roi");
     struct fesla_derr e;
     configure(c, 0.002, 0.010, 100, 50, 128, 64, 2, 50, FESLA_TRIGGER_INTERNAL);
-    assert_int_equal(c->ops->start(c, 2, &e), FESLA_OK);
+    assert_int_equal(c->ops->start(c, 0, &e), FESLA_OK); /* until stopped: still acquiring below */
     struct fesla_frame f;
     assert_int_equal(grab(c, &f, 2000), FESLA_OK);
     assert_int_equal(f.width, 64);
