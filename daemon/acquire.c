@@ -39,6 +39,7 @@ void acq_msg_free(struct acq_msg *m)
     free(m->gate_runs);
     free(m->pattern);
     free(m->reason);
+    free(m->model_check);
     free(m->trace);
     free(m->json);
     free(m->pixels);
@@ -212,6 +213,7 @@ static void file_cut(struct writer *w, struct acq_msg *m)
     m->cut.frame_last = last;
     m->cut.pattern_json = m->pattern;
     m->cut.reason = m->reason;
+    m->cut.model_check_json = m->model_check;
     m->cut.trace = (const double(*)[6])m->trace;
     char err[512];
     if (!atomic_load(&q->failed) && q->a.ops->cut(q->st, &m->cut, err, sizeof err))

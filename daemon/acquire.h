@@ -52,7 +52,7 @@ struct acq_msg {
     size_t nruns;
     /* cut */
     struct store_cut cut;
-    char *pattern, *reason;
+    char *pattern, *reason, *model_check;
     double (*trace)[6];
     /* event */
     int64_t t_ns;

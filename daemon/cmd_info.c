@@ -83,7 +83,7 @@ static void cmd_config_get(struct daemon *d, struct request *r)
                   (json_int_t)d->in.limits.max_wave, "stage_min_um", vec3(d->in.limits.min_um),
                   "stage_max_um", vec3(d->in.limits.max_um), "shutter_line",
                   d->in.shutter_info.external));
-    json_object_set_new(o, "model", json_string(d->cfg.model.name));
+    json_object_set_new(o, "model", model_info_json(&d->cfg.model, d->cfg.model_source));
     reply_ok(r, o);
 }
 

@@ -91,8 +91,12 @@ static const struct fesla_option_spec safety_spec[] = {
 
 #define P(f) offsetof(struct planner_cfg, f)
 static const char *const SHAPERS[] = {"auto", "none", "zv", "mzv", "zvd", "ei", NULL};
+static const char *const ON_DRIFT[] = {"warn", "refuse", NULL};
 static const struct fesla_option_spec planner_spec[] = {
-    {"model", FESLA_OPT_STRING, P(model), "p545", 0, 0, NULL, "stage model: p545 or a file"},
+    {"model", FESLA_OPT_STRING, P(model), "identified", 0, 0, NULL,
+     "stage model: identified (the latest stage.identify of this stage, else p545), p545, or a file"},
+    {"on_drift", FESLA_OPT_ENUM, P(on_drift), "warn", 0, 0, ON_DRIFT,
+     "when a cut's trace leaves its model's box: warn, or refuse further cuts until stage.identify"},
     {"shaper", FESLA_OPT_ENUM, P(shaper), "auto", 0, 0, SHAPERS, "input shaper"},
     {"speed", FESLA_OPT_DOUBLE, P(speed), "1", 0.01, 2, NULL, "scales the robust speed limits"},
     {"max_duration_s", FESLA_OPT_DOUBLE, P(max_duration_s), "60", 0.01, 3600, NULL,
@@ -281,7 +285,9 @@ static int check(struct config *c, char *err, size_t n)
         return fail(err, n, "%s: [daemon] auth: curve needs server_key and clients", c->source);
     /* the planner's stage model */
     fesla_model_p545(&c->model);
-    if (strcmp(c->planner.model, "p545")) {
+    snprintf(c->model_source, sizeof c->model_source, "p545 (the prior)");
+    if (strcmp(c->planner.model, "p545") && strcmp(c->planner.model, "identified")) {
+        snprintf(c->model_source, sizeof c->model_source, "%s", c->planner.model);
         FILE *f = fopen(c->planner.model, "rb");
         if (!f)
             return fail(err, n, "%s: [planner] model: cannot open (got %s: %s)", c->source,

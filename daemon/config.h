@@ -53,7 +53,8 @@ struct safety_cfg {
 };
 
 struct planner_cfg {
-    char model[FESLA_OPT_STRLEN];              /* p545 or a model file */
+    char model[FESLA_OPT_STRLEN];              /* identified, p545 or a model file */
+    int on_drift;                              /* 0 warn, 1 refuse (cmd_identify.c) */
     int shaper;                                /* enum fesla_shaper */
     double speed;
     double max_duration_s;
@@ -67,7 +68,9 @@ struct config {
     struct calibration_cfg calibration;
     struct safety_cfg safety;
     struct planner_cfg planner;
-    fesla_model model;                         /* loaded from planner.model */
+    fesla_model model;                         /* the model in use: planner.model, then
+                                                  the latest stage.identify (cmd_identify.c) */
+    char model_source[1400];                   /* where it came from: a file, "p545 (the prior)" */
 };
 
 /* Parse a file (or the built-in sim configuration when path is NULL); on failure err gets

@@ -432,6 +432,7 @@ static void phase_collect(struct run *r)
     delivery_finish(&r->dl);
     record(r);
     judge(r);
+    model_check_cut(&r->P->model, r->P->opt.rate_hz, r->tr, r->ntr, &r->j->check);
     r->j->first_pulse_s = r->dl.first_pulse_s;
     r->j->last_pulse_s = r->dl.last_pulse_s;
     picker_record(r);

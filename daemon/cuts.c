@@ -281,6 +281,7 @@ static json_t *cut_json(struct job *j)
         json_object_set_new(o, "pulses_counted", json_integer(j->pulses_counted));
     cut_times(o, j);
     json_object_set_new(o, "anchor", vec3(P->anchor));
+    json_object_set_new(o, "model_check", model_check_json(&j->check));
     json_object_set_new(o, "pattern", json_loads(P->pattern_json, 0, NULL));
     json_object_set_new(o, "planned",
                         json_pack("{sfsIsfssss}", "duration_s", P->n / P->opt.rate_hz, "samples",
@@ -340,6 +341,11 @@ static void cmd_cut(struct daemon *d, struct request *r)
         return;
     if (!r->dry && !d->sup.armed_until_ns) {
         reply_error(r, "not_armed", NULL, "cut: the laser is not armed (arm {seconds} first)");
+        return;
+    }
+    if (!r->dry && d->model_drift[0] && d->cfg.planner.on_drift == 1) {
+        reply_error(r, "model_drift", NULL,
+                    "cut: refused ([planner] on_drift = refuse): %s; run stage.identify", d->model_drift);
         return;
     }
     if (get_pattern(r, &pat))

@@ -76,6 +76,8 @@ struct daemon {
     int njob_listeners;
     unsigned long requests, bad_requests;
 
+    char model_drift[320];         /* a cut left its model's box (cmd_identify.c); "" if not */
+
     void *sub_state[SUBSYSTEMS_MAX];
     size_t sub_started;
     struct {                       /* sockets the loop also waits on (daemon_watch) */

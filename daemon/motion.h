@@ -18,6 +18,7 @@
 #include "clock.h"
 #include "config.h"
 #include "instrument.h"
+#include "model_check.h"
 #include "planner.h"
 
 #include <stdatomic.h>
@@ -64,6 +65,7 @@ struct job {
     double first_pulse_s, last_pulse_s; /* reconstructed, s from the start */
     double (*trace)[6];              /* t_s, x, y, z (sample frame), gate, shutter as acted */
     size_t ntrace;
+    struct model_check check;        /* the trace against the plan's model (model_check.h) */
 };
 void job_free(struct job *j);
 

@@ -307,6 +307,7 @@ static void plan_one(struct plan_request *r)
     pp->pattern_json = pj;
     pp->opt = r->opt;
     pp->cal = r->cal;
+    pp->model = r->model;
     memcpy(pp->anchor, r->opt.anchor_stage_um, sizeof pp->anchor);
     memcpy(pp->from, r->opt.from_um, sizeof pp->from);
     pp->tolerance_um = fesla_pattern_tolerance(pp->pattern);

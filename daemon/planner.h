@@ -36,6 +36,7 @@ struct prepared {
     double tolerance_um;
     char raster[32], shaper[16];
     json_t *summary;                 /* fesla-plan's summary, if evaluated (dry runs) */
+    fesla_model model;               /* what it was planned for: every cut checks it (model_check.h) */
 };
 
 void prepared_ref(struct prepared *p);

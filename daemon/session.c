@@ -543,9 +543,12 @@ static void file_cut(struct session *ss, const struct job *j)
     c->cut = (struct store_cut){j->cut_id, j->t_start_unix_ns, j->t_end_unix_ns, -1, -1,
                                 status[j->status < 4 ? j->status : 3], NULL, NULL,
                                 (uint64_t)j->measured.pulses, j->measured.err_p99_um,
-                                j->measured.err_max_um, j->measured.coverage, NULL, j->ntrace};
+                                j->measured.err_max_um, j->measured.coverage, NULL, j->ntrace,
+                                0, 0, 0, NULL};
     c->pattern = strdup(j->prep->pattern_json);
     c->reason = strdup(j->reason);
+    model_check_record(&j->check, &c->cut.model_rms_um, &c->cut.model_max_um, &c->cut.model_drift,
+                       &c->model_check);
     if (j->ntrace && (c->trace = malloc(j->ntrace * sizeof *c->trace)))
         memcpy(c->trace, j->trace, j->ntrace * sizeof *c->trace);
     else

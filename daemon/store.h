@@ -45,6 +45,11 @@ struct store_cut {
     double err_p99_um, err_max_um, coverage;
     const double (*trace)[6];      /* t_s, x, y, z (sample frame), gate, shutter */
     size_t ntrace;
+    /* the trace against the plan's model (model_check.h): the worst axis' rms and max of the
+     * difference, whether the stage left the model's box, the whole check as JSON (or NULL) */
+    double model_rms_um, model_max_um;
+    int model_drift;
+    const char *model_check_json;
 };
 
 struct store;

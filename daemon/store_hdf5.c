@@ -28,6 +28,7 @@
 #define REASON_LEN 320
 #define TOPIC_LEN 16
 #define JSON_LEN 4096
+#define MODEL_CHECK_LEN 2048
 
 struct frame_row {
     uint64_t index;
@@ -45,6 +46,9 @@ struct cut_row {
     uint64_t pulses;
     double err_p99_um, err_max_um, coverage;
     char reason[REASON_LEN];
+    double model_rms_um, model_max_um; /* the trace against the plan's model (model_check.h) */
+    uint8_t model_drift;
+    char model_check[MODEL_CHECK_LEN];
 };
 
 struct event_row {
@@ -136,7 +140,12 @@ static hid_t cut_type(void)
     H5Tinsert(t, "err_max_um", HOFFSET(struct cut_row, err_max_um), H5T_NATIVE_DOUBLE);
     H5Tinsert(t, "coverage", HOFFSET(struct cut_row, coverage), H5T_NATIVE_DOUBLE);
     H5Tinsert(t, "reason", HOFFSET(struct cut_row, reason), sr);
-    H5Tclose(s16), H5Tclose(sp), H5Tclose(sr);
+    hid_t sm = string_type(MODEL_CHECK_LEN);
+    H5Tinsert(t, "model_rms_um", HOFFSET(struct cut_row, model_rms_um), H5T_NATIVE_DOUBLE);
+    H5Tinsert(t, "model_max_um", HOFFSET(struct cut_row, model_max_um), H5T_NATIVE_DOUBLE);
+    H5Tinsert(t, "model_drift", HOFFSET(struct cut_row, model_drift), H5T_NATIVE_UINT8);
+    H5Tinsert(t, "model_check", HOFFSET(struct cut_row, model_check), sm);
+    H5Tclose(s16), H5Tclose(sp), H5Tclose(sr), H5Tclose(sm);
     return t;
 }
 
@@ -341,6 +350,9 @@ static int h5_cut(struct store *s, const struct store_cut *c, char *err, size_t 
     fit(r->reason, sizeof r->reason, c->reason);
     r->pulses = c->pulses;
     r->err_p99_um = c->err_p99_um, r->err_max_um = c->err_max_um, r->coverage = c->coverage;
+    r->model_rms_um = c->model_rms_um, r->model_max_um = c->model_max_um;
+    r->model_drift = (uint8_t)c->model_drift;
+    fit(r->model_check, sizeof r->model_check, c->model_check_json ? c->model_check_json : "null");
     int rc = append(s->cuts, &s->ncuts, s->t_cut, r, 1, 1);
     free(r);
     if (rc)

@@ -268,6 +268,11 @@ static int tiff_cut(struct store *s, const struct store_cut *c, char *err, size_
     side_string(s, c->reason);
     side_line(s, ", \"pattern\": ");
     side_line(s, c->pattern_json && *c->pattern_json ? c->pattern_json : "null");
+    snprintf(line, sizeof line, ", \"model_rms_um\": %.6g, \"model_max_um\": %.6g, \"model_drift\": %d, "
+             "\"model_check\": ", isfinite(c->model_rms_um) ? c->model_rms_um : -1,
+             isfinite(c->model_max_um) ? c->model_max_um : -1, c->model_drift);
+    side_line(s, line);
+    side_line(s, c->model_check_json ? c->model_check_json : "null");
     side_line(s, "}\n");
     snprintf(line, sizeof line, "{\"type\": \"trace\", \"cut_id\": %u, \"data\": [", c->id);
     side_line(s, line);

@@ -80,7 +80,7 @@ void supervisor_abort(struct daemon *d, int reason)
     instrument_beam_safe(&d->in);
     if (d->job) {
         atomic_store(&d->job->abort, reason);
-        if (d->job->kind == JOB_CUT || d->job->kind == JOB_MOVE)
+        if (d->job->kind != JOB_CLEAR_FAULT) /* a cut, a move, an identification's wave */
             d->in.stage->ops->safe(d->in.stage);
     }
     for (struct pending *p = d->pending.head; p; p = p->next)
