@@ -849,6 +849,56 @@ static int cmd_move(int argc, char **argv)
     return done(fesla_stage_move(C, t, axes, wait, &e), &e, show_move);
 }
 
+static void show_identify(json_t *r)
+{
+    json_t *axes = json_object_get(json_object_get(r, "model"), "axes"), *fit = json_object_get(r, "fit");
+    const char *k;
+    json_t *f;
+    json_object_foreach(fit, k, f) {
+        json_t *a = json_object_get(axes, k), *b = json_object_get(a, "box");
+        printf("%s: f %.3f Hz, zeta %.4f, gain %.4f, delay %.1f us; validation %.4f um rms; "
+               "box f %.2f..%.2f Hz, zeta %.3f..%.3f, delay %.1f..%.1f us\n",
+               k, json_number_value(json_object_get(f, "f_hz")), json_number_value(json_object_get(f, "zeta")),
+               json_number_value(json_object_get(f, "gain")), json_number_value(json_object_get(f, "delay_us")),
+               json_number_value(json_object_get(f, "validation_rms_um")),
+               json_number_value(json_array_get(json_object_get(b, "f_hz"), 0)),
+               json_number_value(json_array_get(json_object_get(b, "f_hz"), 1)),
+               json_number_value(json_array_get(json_object_get(b, "zeta"), 0)),
+               json_number_value(json_array_get(json_object_get(b, "zeta"), 1)),
+               json_number_value(json_array_get(json_object_get(b, "delay_us"), 0)),
+               json_number_value(json_array_get(json_object_get(b, "delay_us"), 1)));
+    }
+    printf("model %s (%s)\n", str(r, "file"), json_is_true(json_object_get(r, "used")) ? "in use" : "not used");
+}
+
+/* stage identify: the only stage subcommand (stage.move is `move`). */
+static int cmd_stage(int argc, char **argv)
+{
+    static const char H[] =
+        "usage: feslactl stage identify [--axes xyz] [--excitation chirp|multisine|steps] [--accept]\n"
+        "  Measure the stage from its own trace (beam safe; refused while armed) and plan for it\n"
+        "  from now on; --accept uses a stage found outside its prior box (docs/identify.md).\n";
+    if (wants_help(argc, argv) || argc < 2)
+        return argc < 2 ? usage_error("stage", "only `stage identify`") : (printf("%s", H), 0);
+    if (strcmp(argv[1], "identify"))
+        return usage_error("stage", "only `stage identify` (got %s)", argv[1]);
+    json_t *args = json_object();
+    for (int i = 2; i < argc; i++) {
+        const char *v;
+        if (!strcmp(argv[i], "--accept"))
+            json_object_set_new(args, "accept", json_true());
+        else if ((!strcmp(argv[i], "--axes") || !strcmp(argv[i], "--excitation")) &&
+                 (v = opt(argc, argv, &i, "stage identify")))
+            json_object_set_new(args, argv[i - 1] + 2, json_string(v));
+        else {
+            json_decref(args);
+            return usage_error("stage identify", "unexpected %s", argv[i]);
+        }
+    }
+    fesla_client_error e;
+    return done(fesla_call(C, "stage.identify", args, &e), &e, show_identify);
+}
+
 static int cmd_arm(int argc, char **argv)
 {
     static const char H[] = "usage: feslactl arm SECONDS\n  Allow cuts for this long.\n";
@@ -1266,6 +1316,7 @@ static const char HELP[] =
     "commands (feslactl COMMAND --help for each):\n"
     "  hello | status | config          who, what state, which configuration\n"
     "  move X,Y,Z                       move the stage\n"
+    "  stage identify [--axes xyz]      measure the stage and plan for what it is\n"
     "  plan --pattern P [--svg F]       a dry run of a cut, drawn\n"
     "  arm SECONDS | disarm             allow cuts for a while, or stop allowing them\n"
     "  cut --pattern P --at-stage X,Y,Z plan and execute a cut\n"
@@ -1365,6 +1416,8 @@ int main(int argc, char **argv)
             rc = done(fesla_fault_clear(C, &e), &e, show_cleared);
     } else if (!strcmp(c, "move"))
         rc = cmd_move(sub_argc, sub);
+    else if (!strcmp(c, "stage"))
+        rc = cmd_stage(sub_argc, sub);
     else if (!strcmp(c, "plan"))
         rc = cmd_plan(sub_argc, sub);
     else if (!strcmp(c, "arm"))

@@ -140,6 +140,13 @@ class Client:
             args["anchor"] = anchor
         return self.call("plan", **args)
 
+    def identify(self, axes="xyz", excitation=None, accept=False, timeout=None):
+        """stage.identify: measure the stage from its own trace and plan for it from now on."""
+        args = {"axes": axes, "accept": accept}
+        if excitation:
+            args["excitation"] = excitation
+        return self.call("stage.identify", timeout=timeout, **args)
+
     def arm(self, seconds):
         return self.call("arm", seconds=seconds)
 
