@@ -384,7 +384,7 @@ static int still_allowed(struct daemon *d, struct pending *p, const struct plan_
             reply_error(r, "not_armed", NULL, "cut: %s while the cut was being planned",
                         p->aborted == ABORT_EXPIRED ? "arming expired" : "disarmed");
         else
-            reply_ok(r, json_pack("{sIsssss}", "cut_id", (json_int_t)p->cut_id, "status",
+            reply_ok(r, json_pack("{sIssss}", "cut_id", (json_int_t)p->cut_id, "status",
                                   "aborted", "reason", "aborted before it started"));
         return -1;
     }
