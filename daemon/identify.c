@@ -11,31 +11,17 @@
 #include "motion_internal.h"
 
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-
-static int fail(struct job *j, const char *code, const char *fmt, ...)
-    __attribute__((format(printf, 3, 4)));
-static int fail(struct job *j, const char *code, const char *fmt, ...)
-{
-    j->ok = 0;
-    snprintf(j->code, sizeof j->code, "%s", code);
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(j->message, sizeof j->message, fmt, ap);
-    va_end(ap);
-    return -1;
-}
 
 /* Stop at once when asked to, or when someone armed the laser meanwhile. */
 static int yield(struct motion_ctx *c, struct job *j)
 {
     if (atomic_load(&j->abort))
-        return fail(j, "aborted", "stopped by an abort");
+        return job_error(j, "aborted", "stopped by an abort"), -1;
     if (atomic_load(&c->m->armed_until_ns))
-        return fail(j, "busy", "stopped: the laser was armed (identify before arming)");
+        return job_error(j, "busy", "stopped: the laser was armed (identify before arming)"), -1;
     return 0;
 }
 
@@ -46,7 +32,7 @@ static int device_error(struct motion_ctx *c, struct job *j, int rc, const char 
         motion_fault(c, rc, "stage: %s", e->message);
         j->fault = 1;
     }
-    return fail(j, "device_error", "stage: %s: %s", what, e->message);
+    return job_error(j, "device_error", "stage: %s: %s", what, e->message), -1;
 }
 
 /* Run one wave from rest at its first sample; the recorder's trace into tr. */
@@ -59,7 +45,7 @@ static int run_wave(struct motion_ctx *c, struct identify_job *ij, const double 
     double off;
     int rc = motion_settle(c, pos[0], ij->settle_um, ij->settle_timeout_ms, &off, &e);
     if (rc < 0)
-        return fail(j, "device_error", "the stage did not settle at the start: %.3g um away", off);
+        return job_error(j, "device_error", "the stage did not settle at the start: %.3g um away", off), -1;
     if (rc)
         return device_error(c, j, rc, "settling", &e);
     struct fesla_wave w = {n, pos, NULL}; /* no trigger lines: nothing can fire */
@@ -88,7 +74,7 @@ static int run_wave(struct motion_ctx *c, struct identify_job *ij, const double 
             motion_sleep_ns(1000000);
     }
     if (got != n)
-        return fail(j, "device_error", "stage: the data recorder gave %zu of %zu samples", got, n);
+        return job_error(j, "device_error", "stage: the data recorder gave %zu of %zu samples", got, n), -1;
     return 0;
 }
 
@@ -99,7 +85,7 @@ static int identify_axis(struct motion_ctx *c, struct identify_job *ij, int k, d
     struct job *j = &ij->job;
     fesla_error fe;
     if (fesla_identify_wave(&ij->opt, &ij->prior, k, ij->centre, pos, &fe))
-        return fail(j, "invalid_argument", "%s: %s (got %s)", fe.field, fe.problem, fe.value);
+        return job_error(j, "invalid_argument", "%s: %s (got %s)", fe.field, fe.problem, fe.value), -1;
     if (run_wave(c, ij, (const double(*)[3])pos, n, tr))
         return -1;
     for (size_t i = 0; i < n; i++)
@@ -116,8 +102,8 @@ static int identify_axis(struct motion_ctx *c, struct identify_job *ij, int k, d
     }
     if (fesla_identify_fit(&ij->opt, &ij->prior, k, (const double(*)[3])cmd, (const double(*)[3])act, n,
                            &ij->fit[k], &ij->validation_rms_um[k], &fe))
-        return fail(j, "device_error", "axis %c: the fit failed: %s: %s (got %s)", "xyz"[k], fe.field,
-                    fe.problem, fe.value);
+        return job_error(j, "device_error", "axis %c: the fit failed: %s: %s (got %s)", "xyz"[k], fe.field,
+                    fe.problem, fe.value), -1;
     motion_report(c, 1, NULL);
     return 0;
 }
@@ -128,7 +114,7 @@ void identify_run(struct motion_ctx *c, struct job *j)
     j->ok = 1;
     instrument_beam_safe(c->m->in); /* and it stays so: the waves carry no trigger lines */
     if (atomic_load(&c->m->fault)) {
-        fail(j, "fault", "refused: the instrument is in fault");
+        job_error(j, "fault", "refused: the instrument is in fault");
         return;
     }
     size_t n = fesla_identify_wave_length(&ij->opt);
@@ -136,7 +122,7 @@ void identify_run(struct motion_ctx *c, struct job *j)
           (*act)[3] = malloc(n * sizeof *act);
     struct fesla_trace_sample *tr = malloc(n * sizeof *tr);
     if (!pos || !cmd || !act || !tr)
-        fail(j, "internal", "out of memory for %zu samples", n);
+        job_error(j, "internal", "out of memory for %zu samples", n);
     for (int k = 0; k < 3 && j->ok; k++)
         if (ij->axes >> k & 1 && !yield(c, j))
             identify_axis(c, ij, k, pos, cmd, act, tr, n);

@@ -86,9 +86,7 @@ int motion_is_device_fault(int code)
            code != FESLA_E_UNSUPPORTED;
 }
 
-static void job_error(struct job *j, const char *code, const char *fmt, ...)
-    __attribute__((format(printf, 3, 4)));
-static void job_error(struct job *j, const char *code, const char *fmt, ...)
+void job_error(struct job *j, const char *code, const char *fmt, ...)
 {
     j->ok = 0;
     snprintf(j->code, sizeof j->code, "%s", code);

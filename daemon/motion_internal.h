@@ -28,6 +28,8 @@ int motion_is_device_fault(int code);
 int motion_settle(struct motion_ctx *c, const double target[3], double tol, double timeout_ms,
                   double *off, struct fesla_derr *e);
 void motion_sleep_ns(int64_t ns);
+/* The job failed: ok = 0, its API error code and message. */
+void job_error(struct job *j, const char *code, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 void run_cut(struct motion_ctx *c, struct job *j);
 
 #endif
