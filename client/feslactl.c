@@ -899,6 +899,56 @@ static int cmd_stage(int argc, char **argv)
     return done(fesla_call(C, "stage.identify", args, &e), &e, show_identify);
 }
 
+static void show_calibrate(json_t *r)
+{
+    json_t *drift = json_object_get(r, "drift_px");
+    printf("%.6g um per pixel, image at %.3f deg%s; residual %.3g px rms (max %.3g), drift %.3g px\n",
+           json_number_value(json_object_get(r, "um_per_pixel")),
+           json_number_value(json_object_get(r, "image_angle_deg")),
+           !strcmp(str(r, "image_flip"), "none") ? "" : ", mirrored",
+           json_number_value(json_object_get(r, "residual_px")),
+           json_number_value(json_object_get(r, "residual_max_px")),
+           hypot(json_number_value(json_array_get(drift, 0)), json_number_value(json_array_get(drift, 1))));
+    printf("in use now; saved as %s\nfor feslad.conf:\n%s", str(r, "file"), str(r, "config"));
+}
+
+static double timeout_s = 30; /* --timeout */
+
+/* calibrate: camera <-> stage, measured by the daemon (calibration.run). */
+static int cmd_calibrate(int argc, char **argv)
+{
+    static const char H[] =
+        "usage: feslactl calibrate [--step UM] [--frames N] [--exposure MS] [--em-gain G]\n"
+        "                          [--max-residual PX]\n"
+        "  Move the stage in a small circle about where it is (beam safe; refused while armed or\n"
+        "  recording), register the images and use the measured um per pixel, image rotation and\n"
+        "  mirror at once; the result is saved in data_dir/calibration with its date and residuals.\n";
+    static const struct { const char *flag, *key; } F[] = {
+        {"--step", "step_um"}, {"--frames", "frames"}, {"--exposure", "exposure_ms"},
+        {"--em-gain", "em_gain"}, {"--max-residual", "max_residual_px"}, {NULL, NULL}};
+    if (wants_help(argc, argv))
+        return printf("%s", H), 0;
+    json_t *args = json_object();
+    for (int i = 1; i < argc; i++) {
+        int k = 0;
+        while (F[k].flag && strcmp(argv[i], F[k].flag))
+            k++;
+        const char *v = F[k].flag ? opt(argc, argv, &i, "calibrate") : NULL;
+        char *end = NULL;
+        double x = v ? strtod(v, &end) : 0;
+        if (!v || end == v || *end) {
+            json_decref(args);
+            return F[k].flag && v ? usage_error("calibrate", "%s: not a number (got %s)", F[k].flag, v)
+                                  : usage_error("calibrate", "unexpected %s", argv[i]);
+        }
+        json_object_set_new(args, F[k].key, !strcmp(F[k].key, "frames") ? json_integer((json_int_t)x) : json_real(x));
+    }
+    fesla_client_error e;
+    if (timeout_s < 120) /* it takes a few seconds; more on a slow camera */
+        fesla_client_set_timeout(C, 120000);
+    return done(fesla_call(C, "calibration.run", args, &e), &e, show_calibrate);
+}
+
 static int cmd_arm(int argc, char **argv)
 {
     static const char H[] = "usage: feslactl arm SECONDS\n  Allow cuts for this long.\n";
@@ -1317,6 +1367,7 @@ static const char HELP[] =
     "  hello | status | config          who, what state, which configuration\n"
     "  move X,Y,Z                       move the stage\n"
     "  stage identify [--axes xyz]      measure the stage and plan for what it is\n"
+    "  calibrate [--step UM]            measure camera <-> stage by moving the stage\n"
     "  plan --pattern P [--svg F]       a dry run of a cut, drawn\n"
     "  arm SECONDS | disarm             allow cuts for a while, or stop allowing them\n"
     "  cut --pattern P --at-stage X,Y,Z plan and execute a cut\n"
@@ -1391,6 +1442,7 @@ int main(int argc, char **argv)
     if (!C)
         return failed(&e);
     fesla_client_set_timeout(C, (int)(timeout * 1000));
+    timeout_s = timeout;
     int rc;
     const char *c = sub[0];
     if (!strcmp(c, "status"))
@@ -1418,6 +1470,8 @@ int main(int argc, char **argv)
         rc = cmd_move(sub_argc, sub);
     else if (!strcmp(c, "stage"))
         rc = cmd_stage(sub_argc, sub);
+    else if (!strcmp(c, "calibrate"))
+        rc = cmd_calibrate(sub_argc, sub);
     else if (!strcmp(c, "plan"))
         rc = cmd_plan(sub_argc, sub);
     else if (!strcmp(c, "arm"))

@@ -20,6 +20,9 @@ void calibration_init(struct calibration *cal, const struct calibration_cfg *cfg
     cal->M[0] = cb * fu, cal->M[1] = -sb * fv;
     cal->M[2] = sb * fu, cal->M[3] = cb * fv;
     cal->um_per_pixel = cfg->um_per_pixel > 0 ? cfg->um_per_pixel : camera_pixel_um;
+    snprintf(cal->source, sizeof cal->source, "config");
+    cal->date[0] = 0;
+    cal->residual_px = 0;
     cal->focus_px[0] = sensor_w / 2.0;
     cal->focus_px[1] = sensor_h / 2.0;
     if (cfg->focus_pixel[0])
@@ -58,7 +61,11 @@ json_t *calibration_to_json(const struct calibration *cal)
         json_array_append_new(R, json_real(cal->R[i]));
     for (int i = 0; i < 4; i++)
         json_array_append_new(M, json_real(cal->M[i]));
-    return json_pack("{sosososf}", "R", R, "image_to_stage", M, "focus_pixel",
-                     json_pack("[ff]", cal->focus_px[0], cal->focus_px[1]), "um_per_pixel",
-                     cal->um_per_pixel);
+    json_t *o = json_pack("{sosososfss}", "R", R, "image_to_stage", M, "focus_pixel",
+                          json_pack("[ff]", cal->focus_px[0], cal->focus_px[1]), "um_per_pixel",
+                          cal->um_per_pixel, "source", cal->source);
+    if (cal->date[0])
+        json_object_set_new(o, "measured", json_pack("{sssf}", "date", cal->date, "residual_px",
+                                                     cal->residual_px));
+    return o;
 }

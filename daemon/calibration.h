@@ -19,6 +19,9 @@ struct calibration {
     double M[4];            /* image (u, v) -> stage (x, y) directions */
     double um_per_pixel;
     double focus_px[2];
+    char source[320];       /* "config", or the file calibration.run wrote */
+    char date[32];          /* of the measurement; "" for the config */
+    double residual_px;     /* the measurement's */
 };
 
 /* From the config; the camera (if any) supplies the pixel size and the sensor's centre when

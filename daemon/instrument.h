@@ -26,6 +26,8 @@ struct instrument {
     struct fesla_gate_status gate_info;    /* at start: rate, delay, line-gated or not */
     struct fesla_shutter_status shutter_info;
     struct trail trail;                    /* written by the motion thread only */
+    int camera_claimed;                    /* control thread: a motion job (calibration.run)
+                                              films; no acquisition may start */
 };
 
 /* Load modules from plugin_dir and create every configured device; on failure everything

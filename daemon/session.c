@@ -291,6 +291,10 @@ static void cmd_acquire_start(struct daemon *d, struct request *r)
         reply_error(r, "busy", NULL, "acquire.start: an acquisition is running (%s)", ss->path);
         return;
     }
+    if (d->in.camera_claimed && !r->dry) {
+        reply_error(r, "busy", NULL, "acquire.start: the camera is in use by calibration.run");
+        return;
+    }
     if (d->sup.fault && !r->dry) {
         reply_error(r, "fault", NULL, "acquire.start: refused in fault (%s)", d->sup.fault_msg);
         return;

@@ -44,10 +44,13 @@ struct camera_opts {
     int64_t ring, seed;
     int64_t drop_every;
     double slow_ms;
+    double image_angle_deg, focus_u, focus_v; /* the true view: calibration must find these */
+    int image_flip;
 };
 
 static const char *const trigger_choices[] = {"internal", "software", NULL};
 static const char *const specimen_choices[] = {"embryo", "flat", "dark", "twin", NULL};
+static const char *const flip_choices[] = {"none", "x", "y", "xy", NULL};
 
 #define O(f) offsetof(struct camera_opts, f)
 static const struct fesla_option_spec camera_spec[] = {
@@ -115,6 +118,15 @@ static const struct fesla_option_spec camera_spec[] = {
      "fault: drop every N-th frame (0: never)"},
     {"fault_slow_ms", FESLA_OPT_DOUBLE, O(slow_ms), "0", 0, 1e5, NULL,
      "fault: deliver every frame this much late"},
+    /* the truth [calibration] describes, and calibration.run has to find */
+    {"image_angle_deg", FESLA_OPT_DOUBLE, O(image_angle_deg), "0", -360, 360, NULL,
+     "true rotation of the image on the stage axes (as [calibration] image_angle_deg)"},
+    {"image_flip", FESLA_OPT_ENUM, O(image_flip), "none", 0, 0, flip_choices,
+     "true mirroring of the image axes (as [calibration] image_flip)"},
+    {"focus_u", FESLA_OPT_DOUBLE, O(focus_u), "-1", -1, 8192, NULL,
+     "where the laser focus truly is on the sensor, column (-1: the centre)"},
+    {"focus_v", FESLA_OPT_DOUBLE, O(focus_v), "-1", -1, 8192, NULL,
+     "where the laser focus truly is on the sensor, row (-1: the centre)"},
     {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
 };
 #undef O
@@ -194,20 +206,75 @@ static void sync_specimen(struct sim_camera *c, int64_t t_ns, double stage[3], d
     specimen_advance(c->spec, (t_ns - c->t0_ns) * 1e-9);
 }
 
+/* The true view: sensor pixel (u, v) sees the specimen at f + M ((u, v) - focus) pixel_um,
+ * f the point under the laser focus, M the rotation and flip of [calibration]'s model
+ * (daemon/calibration.h). */
+static void view_map(const struct sim_camera *c, double M[4], double focus[2])
+{
+    double b = c->o.image_angle_deg * M_PI / 180, cb = cos(b), sb = sin(b);
+    double fu = c->o.image_flip & 1 ? -1 : 1, fv = c->o.image_flip & 2 ? -1 : 1;
+    M[0] = cb * fu, M[1] = -sb * fv, M[2] = sb * fu, M[3] = cb * fv;
+    focus[0] = c->o.focus_u >= 0 ? c->o.focus_u : c->o.width / 2.0;
+    focus[1] = c->o.focus_v >= 0 ? c->o.focus_v : c->o.height / 2.0;
+}
+
+/* A rotated or mirrored view: render the specimen on an axis-aligned grid that holds the ROI's
+ * footprint, then sample it bilinearly at every output pixel's centre. */
+static int render_turned(struct sim_camera *c, const double f[3], const double M[4],
+                         const double focus[2], double bp, int W, int H)
+{
+    const struct fesla_camera_settings *s = &c->set;
+    double pix = c->o.pixel_um, lo[2] = {1e300, 1e300}, hi[2] = {-1e300, -1e300};
+    for (int k = 0; k < 4; k++) {
+        double du = (s->roi[0] + (k & 1 ? s->roi[2] : 0) - focus[0]) * pix;
+        double dv = (s->roi[1] + (k & 2 ? s->roi[3] : 0) - focus[1]) * pix;
+        double p[2] = {f[0] + M[0] * du + M[1] * dv, f[1] + M[2] * du + M[3] * dv};
+        for (int i = 0; i < 2; i++)
+            lo[i] = fmin(lo[i], p[i]), hi[i] = fmax(hi[i], p[i]);
+    }
+    double gx0 = lo[0] - 2 * bp, gy0 = lo[1] - 2 * bp;
+    int gw = (int)ceil((hi[0] - lo[0]) / bp) + 4, gh = (int)ceil((hi[1] - lo[1]) / bp) + 4;
+    float *g = malloc((size_t)gw * gh * sizeof *g);
+    if (!g || specimen_render(c->spec, gx0, gy0, bp, gw, gh, f[2], g)) {
+        free(g);
+        return -1;
+    }
+    for (int j = 0; j < H; j++)
+        for (int i = 0; i < W; i++) {
+            double du = (s->roi[0] + (i + 0.5) * s->binning - focus[0]) * pix;
+            double dv = (s->roi[1] + (j + 0.5) * s->binning - focus[1]) * pix;
+            double x = (f[0] + M[0] * du + M[1] * dv - gx0) / bp - 0.5;
+            double y = (f[1] + M[2] * du + M[3] * dv - gy0) / bp - 0.5;
+            int x0 = (int)floor(x), y0 = (int)floor(y);
+            x0 = x0 < 0 ? 0 : x0 > gw - 2 ? gw - 2 : x0, y0 = y0 < 0 ? 0 : y0 > gh - 2 ? gh - 2 : y0;
+            double ax = fmin(fmax(x - x0, 0), 1), ay = fmin(fmax(y - y0, 0), 1);
+            const float *r0 = g + (size_t)y0 * gw + x0, *r1 = r0 + gw;
+            c->lam[(size_t)j * W + i] = (float)((1 - ay) * ((1 - ax) * r0[0] + ax * r0[1]) +
+                                                ay * ((1 - ax) * r1[0] + ax * r1[1]));
+        }
+    free(g);
+    return 0;
+}
+
 /* Render and add noise for an exposure starting at t_s. Camera thread, busy, without mu. */
 static void expose(struct sim_camera *c, int64_t t_s, uint16_t *px, struct fesla_frame *meta)
 {
     const struct fesla_camera_settings *s = &c->set;
     int64_t mid = t_s + (int64_t)(s->exposure_s * 0.5e9);
-    double stage[3], origin[3];
+    double stage[3], origin[3], M[4], focus[2];
     sync_specimen(c, mid, stage, origin);
+    view_map(c, M, focus);
     /* the focus is fixed in the microscope; the stage carries the specimen under it */
     double pix = c->o.pixel_um, bp = pix * s->binning;
-    double fx = origin[0] - stage[0], fy = origin[1] - stage[1], fz = origin[2] - stage[2];
-    double x0 = fx + (s->roi[0] - c->o.width / 2.0) * pix;
-    double y0 = fy + (s->roi[1] - c->o.height / 2.0) * pix;
+    double f[3] = {origin[0] - stage[0], origin[1] - stage[1], origin[2] - stage[2]};
     int W = out_w(s), H = out_h(s);
-    specimen_render(c->spec, x0, y0, bp, W, H, fz, c->lam);
+    if (M[0] == 1 && M[3] == 1) { /* the stage's own axes: one grid, no resampling */
+        double x0 = f[0] + (s->roi[0] - focus[0]) * pix, y0 = f[1] + (s->roi[1] - focus[1]) * pix;
+        specimen_render(c->spec, x0, y0, bp, W, H, f[2], c->lam);
+    } else if (render_turned(c, f, M, focus, bp, W, H)) {
+        for (size_t i = 0; i < (size_t)W * H; i++)
+            c->lam[i] = 0;
+    }
     /* photons/s per binned pixel -> expected electrons, CIC per sensor pixel */
     float k = (float)(s->exposure_s * c->o.qe), cic = (float)(c->o.cic * s->binning * s->binning);
     for (size_t i = 0; i < (size_t)W * H; i++)

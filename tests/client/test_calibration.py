@@ -5,6 +5,12 @@ random calibrations (any angle, flipped or not, any pixel size) with noise on th
 must recover them within 0.5 % in scale and 0.2 degrees, and say which way the image is flipped.
 The map fit() returns must be the daemon's: a pixel anchor through it lands where the daemon's
 own calibration would put it (the daemon's image_to_stage for the same keys).
+
+The daemon's calibration.run against the sim camera's true view (its image_angle_deg,
+image_flip and pixel_um options) drawn at random and different from what [calibration] says:
+it must recover scale within 0.5 % and the image map within 0.2 degrees, use it at once
+(config.get), save it with date and residuals and publish it; and refuse while armed, while
+recording, and let neither an acquisition start under it nor survive an abort.
 """
 import json
 import math
@@ -79,5 +85,105 @@ def test_fit_speaks_the_daemons_keys():
         assert np.allclose(got, M, atol=1e-3), (b, flip, got, M)
 
 
+FLIPS = {"none": (1, 1), "x": (-1, 1), "y": (1, -1), "xy": (-1, -1)}
+
+
+def true_map(angle, flip):
+    """The sim camera's view as daemon/calibration.c writes M: Rz(angle) diag(fu, fv)."""
+    b = math.radians(angle)
+    fu, fv = FLIPS[flip]
+    return np.array([[math.cos(b) * fu, -math.sin(b) * fv], [math.sin(b) * fu, math.cos(b) * fv]])
+
+
+def sim_config(cal, camera):
+    conf = cal + "".join("[%s]\ndriver = sim\nworld = c\n" % k for k in ("stage", "shutter", "gate"))
+    return conf + "[camera]\ndriver = sim\nworld = c\nspecimen = embryo\n" + camera
+
+
+def map_angle_error_deg(got, want):
+    """The rotation between two maps of the same handedness, in degrees."""
+    d = np.asarray(got) @ np.asarray(want).T
+    return abs(math.degrees(math.atan2(d[1, 0] - d[0, 1], d[0, 0] + d[1, 1])))
+
+
+def test_daemon_recovers_perturbed_truths():
+    rng = np.random.default_rng(15)
+    worst = [0.0, 0.0]
+    for trial in range(3):
+        angle, flip = float(rng.uniform(-180, 180)), ["none", "x", "y", "xy"][int(rng.integers(4))]
+        pix = float(rng.uniform(0.15, 0.4))
+        # what the config believes: another scale, another angle, no mirror
+        cal = "[calibration]\num_per_pixel = %.4f\nimage_angle_deg = %.2f\n" % (pix * rng.uniform(0.8, 1.2), angle + rng.uniform(-20, 20))
+        cam = "pixel_um = %.5f\nimage_angle_deg = %.4f\nimage_flip = %s\n" % (pix, angle, flip)
+        with Daemon(sim_config(cal, cam)) as d, fesla.Client(d.command, d.events, timeout=120) as c:
+            sub = d.subscriber(["calibration"])
+            r = C.camera_stage(c)
+            M = np.array(r["image_to_stage"]).reshape(2, 2)
+            want = true_map(angle, flip)
+            assert (np.linalg.det(M) < 0) == (np.linalg.det(want) < 0), (flip, r)
+            scale_err, ang_err = abs(r["um_per_pixel"] / pix - 1), map_angle_error_deg(M, want)
+            worst = [max(worst[0], scale_err), max(worst[1], ang_err)]
+            assert scale_err < 0.005 and ang_err < 0.2, (angle, flip, pix, r)
+            assert r["residual_px"] < 0.5 and len(r["points"]) == 8, r
+            # the reported keys say the same as the matrix (a y mirror is an x mirror turned 180)
+            assert np.allclose(true_map(r["image_angle_deg"], r["image_flip"]), M, atol=1e-9), r
+            # in effect at once, with its source and date
+            got = c.config()["calibration"]
+            assert np.allclose(got["image_to_stage"], r["image_to_stage"]) and got["um_per_pixel"] == r["um_per_pixel"], got
+            assert got["source"] == r["file"] and got["measured"]["date"] == r["date"], got
+            with open(r["file"]) as f:
+                saved = json.load(f)
+            assert saved["residual_px"] == r["residual_px"] and saved["date"] == r["date"], saved
+            evs = [e for t, e in harness_events(sub, 10, lambda t, e: t == "calibration")]
+            assert evs and evs[-1]["file"] == r["file"], evs
+            # the stage is back where it was
+            st = c.status()["stage"]
+            assert abs(st["x"] - r["stage_um"][0]) < 0.05 and abs(st["y"] - r["stage_um"][1]) < 0.05, (st, r)
+            print("  truth %.2f deg %s %.4f um/px: scale error %.4f %%, map %.4f deg, residual %.4f px" % (
+                angle, flip, pix, 100 * scale_err, ang_err, r["residual_px"]))
+    print("  calibration.run: worst scale error %.4f %%, angle %.4f deg over 3 random truths" % (100 * worst[0], worst[1]))
+
+
+def test_daemon_calibration_refusals():
+    with Daemon(sim_config("", "")) as d:
+        err = d.error("calibration.run", "invalid_argument", step_um=-1)
+        assert err["field"] == "step_um", err
+        d.error("calibration.run", "invalid_argument", bogus=1)
+        d.ok("arm", seconds=30)
+        assert "armed" in d.error("calibration.run", "busy")["message"]
+        d.ok("disarm")
+        d.ok("acquire.start", path="a.h5", frames=100000)
+        assert "acquire.stop" in d.error("calibration.run", "busy")["message"]
+        d.ok("acquire.stop", timeout=30)
+        # requests on one socket are served in order: the acquisition is asked for while the
+        # calibration holds the camera, and an abort ends the calibration
+        d.next_id += 1
+        d.sock.send_json({"id": "cal", "cmd": "calibration.run", "args": {}})
+        err = d.error("acquire.start", "busy", path="b.h5", frames=10)
+        assert "calibration" in err["message"], err
+        d.ok("abort")
+        while True:
+            rep = d.recv(timeout=60)
+            if rep.get("id") == "cal":
+                break
+        assert not rep["ok"] and rep["error"]["code"] == "aborted", rep
+        # and the camera is free again
+        d.ok("acquire.start", path="c.h5", frames=2)
+    with Daemon("".join("[%s]\ndriver = sim\nworld = c\n" % k for k in ("stage", "shutter", "gate"))) as d:
+        assert "camera" in d.error("calibration.run", "device_error")["message"]
+        import subprocess
+        ctl = [os.environ.get("FESLACTL", "feslactl"), "--endpoint", d.command, "--events", d.events, "calibrate"]
+        p = subprocess.run(ctl, capture_output=True, text=True, timeout=60)
+        assert p.returncode == 1 and "camera" in p.stderr, (p.returncode, p.stdout, p.stderr)
+        p = subprocess.run(ctl + ["--step", "two"], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2 and "--step" in p.stderr, (p.returncode, p.stderr)
+
+
+def harness_events(sub, timeout, until):
+    from harness import events
+    return events(sub, timeout, until)
+
+
 if __name__ == "__main__":
-    run_tests([test_image_shift_is_sub_pixel, test_fit_recovers_random_calibrations, test_fit_speaks_the_daemons_keys])
+    run_tests([test_image_shift_is_sub_pixel, test_fit_recovers_random_calibrations, test_fit_speaks_the_daemons_keys,
+               test_daemon_recovers_perturbed_truths, test_daemon_calibration_refusals])

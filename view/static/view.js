@@ -369,6 +369,14 @@ async function abortAll() {
   banner(r.result.aborted ? "ABORTED" + (r.result.cut_id ? ` cut ${r.result.cut_id}` : "") + ": beam off, stage stopped" : "nothing was running; the beam is off", "info");
 }
 
+/* The daemon's calibration changed (calibration.run, from here or elsewhere): every overlay and
+ * click from now on goes through the new map, and a placed cut is planned again. */
+function useCalibration(cal) {
+  S.info.calibration = cal;
+  if (S.anchor) replan();
+  drawOverlay();
+}
+
 function addCut(c) {
   if (c.status === "running") {
     S.running = c.cut_id;
@@ -451,6 +459,7 @@ async function eventLoop() {
         if (e.topic === "cut") addCut(ev);
         else if (e.topic === "acquire" && ev.state !== "running") log(`acquisition ${ev.state}: ${ev.path || ""} ${ev.reason || ""}`);
         else if (e.topic === "fault" && ev.active) banner(`FAULT ${ev.code}: ${ev.message}`);
+        else if (e.topic === "calibration" && ev.calibration) useCalibration(ev.calibration);
         else if (e.topic === "track") S.tracks.set(ev.target || ev.name || "centrosome", ev);
         else if (e.topic === "protocol") log(`protocol ${ev.state} ${ev.step || ""} ${ev.kind || ""}`);
         else if (e.topic === "log" && ev.level !== "debug") log(ev.message);
@@ -501,21 +510,20 @@ async function start() {
     banner(r.result.stopped === false ? r.result.message : `stopped: ${r.result.frames} frames in ${r.result.path}`, "info");
   });
   $("btn-calibrate").addEventListener("click", async () => {
-    banner("calibrating: the stage moves by a few µm in a small pattern and back…", "info");
+    banner("calibrating: the stage moves by a few µm in a small circle and back…", "info");
     $("btn-calibrate").disabled = true;
     let r;
     try {
-      r = await (await api("/api/calibrate", { method: "POST", body: "{}" })).json();
+      r = await cmd("calibration.run");
     } finally {
       $("btn-calibrate").disabled = false;
     }
     if (!r.ok) return refused("Calibration", r);
-    const c = r.result, now = S.info.calibration;
-    S.calibration = c;
-    $("calib-info").textContent = `measured ${c.date}: ${c.um_per_pixel.toFixed(4)} µm/pixel (configured ${now.um_per_pixel}), ` +
-      `image turned ${c.image_angle_deg.toFixed(2)}°, flip ${c.image_flip}, residual ${c.residual_px.toFixed(3)} px over ${c.points} positions. ` +
-      `Not applied yet: put these in feslad.conf — ` + c.config.replace(/\n/g, " ");
-    banner("calibration measured (see Calibration)", "info");
+    const c = r.result, was = S.info.calibration.um_per_pixel;
+    useCalibration(c.calibration);
+    $("calib-info").textContent = `measured ${c.date}: ${c.um_per_pixel.toFixed(4)} µm/pixel (was ${was.toFixed(4)}), ` +
+      `image turned ${c.image_angle_deg.toFixed(2)}°${c.image_flip === "none" ? "" : ", mirrored"}, residual ${c.residual_px.toFixed(3)} px over ${c.points.length} positions; in use now, saved as ${c.file}`;
+    banner("calibration measured and in use", "info");
   });
   tick();
   statusLoop();

@@ -147,6 +147,12 @@ class Client:
             args["excitation"] = excitation
         return self.call("stage.identify", timeout=timeout, **args)
 
+    def calibrate(self, timeout=None, **args):
+        """calibration.run: the daemon moves the stage in a small circle, registers the images
+        and uses the measured camera <-> stage map at once (args: step_um, frames, exposure_ms,
+        em_gain, max_residual_px). Takes a few seconds."""
+        return self.call("calibration.run", timeout=max(self.timeout, 120) if timeout is None else timeout, **args)
+
     def arm(self, seconds):
         return self.call("arm", seconds=seconds)
 

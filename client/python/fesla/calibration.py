@@ -6,11 +6,12 @@
         r = calibration.camera_stage(c)      # moves the stage by a few µm and back
         print(r["um_per_pixel"], r["image_angle_deg"], r["image_flip"], r["residual_px"])
 
-The stage is moved in a small known pattern (a square and its diagonals, `step_um` from where it
-is) and each position is imaged from the daemon's live frames (live.start); the image shift at
-each position is found by cross-correlation against the first, refined to a thousandth of a
-pixel (image_shift); and
-the 2x2 map from stage offsets to image shifts is fitted by least squares. The daemon's model
+The measurement runs in the daemon (calibration.run, daemon/calibrate.c): the stage is moved in
+a small known pattern (a circle of eight points, `step_um` from where it is) and each position
+is filmed; the image shift at each position is found by cross-correlation against the first,
+refined to about a hundredth of a pixel; and the 2x2 map from stage offsets to image shifts is
+fitted by least squares. image_shift and fit here are the same method in numpy, an independent
+evaluation for tests and for images a user took themselves. The daemon's model
 (daemon/calibration.c) is a pixel shift du = M^T ds / k with M a rotation, perhaps with a flip,
 and k the µm per pixel: so k = 1 / sqrt|det A|, M is the orthogonal matrix nearest to k A^T,
 its angle is image_angle_deg and the sign of its determinant says whether the image is flipped.
@@ -18,32 +19,11 @@ The residuals are what the model leaves, in pixels; the skew (how far A is from 
 is reported too, and a fit whose residuals exceed `max_residual_px` is an error, not a result.
 
 The result has the [calibration] keys for feslad.conf (um_per_pixel, image_angle_deg,
-image_flip) and the date. Pure numpy; the client does the moving and the imaging.
+image_flip) and the date.
 """
-import base64
 import math
-import time
 
 import numpy as np
-
-from . import Error
-
-
-def _frames(client, n, after_t, timeout=20):
-    """n full frames (uint16 arrays) published after Unix time after_t, averaged, and their meta."""
-    got, meta = [], None
-    end = time.monotonic() + timeout
-    for topic, ev in client.events(["frame"], timeout=timeout):
-        if ev.get("t_host", ev.get("t", 0)) <= after_t or ev.get("step", 1) != 1:
-            continue
-        px = np.frombuffer(base64.b64decode(ev["data"]), "<u2").reshape(ev["height"], ev["width"])
-        got.append(px.astype(float))
-        meta = ev
-        if len(got) >= n or time.monotonic() > end:
-            break
-    if len(got) < n:
-        raise Error("timeout", "calibration: no full-resolution frames from the camera (is live.start available?)")
-    return np.mean(got, axis=0), meta
 
 
 def _xcorr_peak(a, b):
@@ -97,36 +77,12 @@ def fit(ds, duv):
             "points": len(ds)}
 
 
-def camera_stage(client, step_um=None, frames=4, max_residual_px=0.5, settle_s=0.3):
-    """Move the stage in a small pattern about where it is, image each position, fit the map.
-    step_um (default: about 30 pixels at the configured pixel size, 2 to 20 µm) sets how far.
-    The stage returns where it was. Needs an operator connection and a camera."""
-    if step_um is None:
-        k = client.config()["calibration"]["um_per_pixel"]
-        step_um = min(20.0, max(2.0, 30 * k))
-    st = client.status()["stage_target"]
-    s0 = np.array([st["x"], st["y"], st["z"]])
-    client.call("live.start", fps=10, max_size=8192, lease_s=60)
-    offsets = [(0, 0)] + [(step_um * math.cos(a), step_um * math.sin(a))
-                          for a in np.radians(np.arange(0, 360, 45))]
-    images = []
-    try:
-        for dx, dy in offsets:
-            client.move(x=s0[0] + dx, y=s0[1] + dy, z=s0[2])
-            time.sleep(settle_s)
-            img, meta = _frames(client, frames, time.time())
-            images.append(img)
-    finally:
-        client.move(x=s0[0], y=s0[1], z=s0[2])
-    ref = images[0]
-    duv = np.array([image_shift(ref, im) for im in images[1:]])
-    ds = np.array(offsets[1:])
-    out = fit(ds, duv)
-    out.update({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "step_um": step_um,
-                "config": "[calibration]\num_per_pixel = %.6g\nimage_angle_deg = %.4f\nimage_flip = %s\n"
-                          % (out["um_per_pixel"], out["image_angle_deg"], out["image_flip"])})
-    if out["residual_px"] > max_residual_px:
-        raise Error("incomplete", "calibration: the image shifts do not fit a rotation and a scale "
-                    "(residual %.2f px > %.2f px): is the sample moving, or out of focus?"
-                    % (out["residual_px"], max_residual_px))
-    return out
+def camera_stage(client, step_um=None, frames=4, max_residual_px=0.5, **args):
+    """Camera <-> stage, measured by the daemon (calibration.run): it moves the stage in a small
+    circle about where it is (step_um, default about 30 pixels), registers the images the way
+    image_shift does and fits the map the way fit() does, uses it at once and saves it with its
+    date and residuals. A fit whose residuals exceed max_residual_px is refused ("incomplete").
+    Needs an operator connection, a camera, no acquisition and the laser disarmed."""
+    if step_um is not None:
+        args["step_um"] = float(step_um)
+    return client.calibrate(frames=frames, max_residual_px=max_residual_px, **args)

@@ -1,0 +1,200 @@
+/* register.c — image shifts by cross-correlation and the camera <-> stage fit (register.h).
+ *
+ * A radix-2 FFT of its own (Debian's FFTW is not among the project's dependencies, and the
+ * crops are powers of two). Called from the motion thread only, inside a calibration job.
+ */
+#include "register.h"
+
+#include <complex.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef double complex cpx;
+
+/* In place, length n (a power of two); inverse without the 1/n. */
+static void fft1(cpx *x, int n, int stride, int inverse)
+{
+    for (int i = 1, j = 0; i < n; i++) {
+        int bit = n >> 1;
+        for (; j & bit; bit >>= 1)
+            j ^= bit;
+        j ^= bit;
+        if (i < j) {
+            cpx t = x[i * stride];
+            x[i * stride] = x[j * stride];
+            x[j * stride] = t;
+        }
+    }
+    for (int len = 2; len <= n; len <<= 1) {
+        double ang = (inverse ? 2 : -2) * M_PI / len;
+        for (int i = 0; i < n; i += len)
+            for (int k = 0; k < len / 2; k++) {
+                cpx w = cexp(I * ang * k);
+                cpx u = x[(i + k) * stride], v = x[(i + k + len / 2) * stride] * w;
+                x[(i + k) * stride] = u + v;
+                x[(i + k + len / 2) * stride] = u - v;
+            }
+    }
+}
+
+static void fft2(cpx *x, int n, int inverse)
+{
+    for (int r = 0; r < n; r++)
+        fft1(x + (size_t)r * n, n, 1, inverse);
+    for (int c = 0; c < n; c++)
+        fft1(x + c, n, n, inverse);
+    if (inverse)
+        for (size_t i = 0; i < (size_t)n * n; i++)
+            x[i] /= (double)n * n;
+}
+
+static double freq(int i, int n) { return (i < n / 2 ? i : i - n) / (double)n; }
+
+/* out = the windowed, mean-free image, transformed. */
+static void windowed(const double *img, int n, const double *win, cpx *out)
+{
+    double mean = 0;
+    for (size_t i = 0; i < (size_t)n * n; i++)
+        mean += img[i];
+    mean /= (double)n * n;
+    for (int y = 0; y < n; y++)
+        for (int x = 0; x < n; x++)
+            out[(size_t)y * n + x] = (img[(size_t)y * n + x] - mean) * win[y] * win[x];
+    fft2(out, n, 0);
+}
+
+static double parabola(double cm, double c0, double cp)
+{
+    double d = cm - 2 * c0 + cp;
+    return d == 0 ? 0 : 0.5 * (cm - cp) / d;
+}
+
+/* The cross-correlation's peak of fa (transformed, windowed a) against b. */
+static void xcorr_peak(const cpx *fa, const double *b, int n, const double *win, cpx *tmp,
+                       double d[2])
+{
+    windowed(b, n, win, tmp);
+    for (size_t i = 0; i < (size_t)n * n; i++)
+        tmp[i] *= conj(fa[i]);
+    fft2(tmp, n, 1);
+    size_t best = 0;
+    for (size_t i = 1; i < (size_t)n * n; i++)
+        if (creal(tmp[i]) > creal(tmp[best]))
+            best = i;
+    int j = (int)(best / n), i = (int)(best % n);
+#define C(y, x) creal(tmp[(size_t)(((y) + n) % n) * n + ((x) + n) % n])
+    double di = parabola(C(j, i - 1), C(j, i), C(j, i + 1));
+    double dj = parabola(C(j - 1, i), C(j, i), C(j + 1, i));
+#undef C
+    d[0] = (i < n / 2 ? i : i - n) + di;
+    d[1] = (j < n / 2 ? j : j - n) + dj;
+}
+
+/* out = img shifted by d (circularly, through its transform fimg). */
+static void fourier_shift(const cpx *fimg, int n, const double d[2], cpx *tmp, double *out)
+{
+    for (int y = 0; y < n; y++)
+        for (int x = 0; x < n; x++)
+            tmp[(size_t)y * n + x] = fimg[(size_t)y * n + x] *
+                                     cexp(-2 * M_PI * I * (freq(x, n) * d[0] + freq(y, n) * d[1]));
+    fft2(tmp, n, 1);
+    for (size_t i = 0; i < (size_t)n * n; i++)
+        out[i] = creal(tmp[i]);
+}
+
+int register_size(int w, int h)
+{
+    int n = 256;
+    while (n > 8 && (n > w || n > h))
+        n >>= 1;
+    return n;
+}
+
+static void crop(const float *img, int w, int h, int n, double *out)
+{
+    int x0 = (w - n) / 2, y0 = (h - n) / 2;
+    for (int y = 0; y < n; y++)
+        for (int x = 0; x < n; x++)
+            out[(size_t)y * n + x] = img[(size_t)(y0 + y) * w + x0 + x];
+}
+
+int register_shift(const float *a, const float *b, int w, int h, double d[2])
+{
+    int n = register_size(w, h);
+    size_t nn = (size_t)n * n;
+    double *ca = malloc(nn * sizeof *ca), *cb = malloc(nn * sizeof *cb), *win = malloc(n * sizeof *win),
+           *moved = malloc(nn * sizeof *moved);
+    cpx *fa = malloc(nn * sizeof *fa), *fb = malloc(nn * sizeof *fb), *tmp = malloc(nn * sizeof *tmp);
+    int ok = ca && cb && win && moved && fa && fb && tmp;
+    if (ok) {
+        for (int i = 0; i < n; i++)
+            win[i] = 0.5 - 0.5 * cos(2 * M_PI * i / (n - 1)); /* numpy's hanning */
+        crop(a, w, h, n, ca);
+        crop(b, w, h, n, cb);
+        windowed(ca, n, win, fa);
+        for (size_t i = 0; i < nn; i++)
+            fb[i] = cb[i];
+        fft2(fb, n, 0);
+        d[0] = d[1] = 0;
+        for (int round = 0; round < 3; round++) {
+            double back[2] = {-d[0], -d[1]}, e[2];
+            fourier_shift(fb, n, back, tmp, moved);
+            xcorr_peak(fa, moved, n, win, tmp, e);
+            d[0] += e[0], d[1] += e[1];
+        }
+    }
+    free(ca), free(cb), free(win), free(moved), free(fa), free(fb), free(tmp);
+    return ok ? 0 : -1;
+}
+
+int register_fit(const double (*ds)[2], const double (*du)[2], int n, struct register_fit *out)
+{
+    /* du = A ds in least squares: A^T = (S^T S)^-1 S^T U */
+    double sxx = 0, sxy = 0, syy = 0, su[2][2] = {{0}};
+    for (int i = 0; i < n; i++) {
+        sxx += ds[i][0] * ds[i][0], sxy += ds[i][0] * ds[i][1], syy += ds[i][1] * ds[i][1];
+        for (int r = 0; r < 2; r++)
+            for (int c = 0; c < 2; c++)
+                su[r][c] += ds[i][r] * du[i][c];
+    }
+    double det = sxx * syy - sxy * sxy;
+    if (n < 2 || !(fabs(det) > 1e-12 * (sxx * syy + 1e-300)))
+        return -1;
+    double At[2][2]; /* rows: ds components; columns: du components */
+    for (int c = 0; c < 2; c++) {
+        At[0][c] = (syy * su[0][c] - sxy * su[1][c]) / det;
+        At[1][c] = (-sxy * su[0][c] + sxx * su[1][c]) / det;
+    }
+    double dA = At[0][0] * At[1][1] - At[0][1] * At[1][0];
+    if (!(fabs(dA) > 0))
+        return -1;
+    double k = 1 / sqrt(fabs(dA)), B[4] = {k * At[0][0], k * At[0][1], k * At[1][0], k * At[1][1]};
+    /* B = k A^T; the nearest rotation or reflection (2 x 2 polar decomposition) */
+    int flip = dA < 0;
+    double th = flip ? atan2(B[2] + B[1], B[0] - B[3]) : atan2(B[2] - B[1], B[0] + B[3]);
+    double c = cos(th), s = sin(th);
+    double *M = out->M;
+    if (flip)
+        M[0] = c, M[1] = s, M[2] = s, M[3] = -c;
+    else
+        M[0] = c, M[1] = -s, M[2] = s, M[3] = c;
+    /* calibration.c: M = [[cb fu, -sb fv], [sb fu, cb fv]]; a mirror is reported as x */
+    out->image_flip = flip;
+    out->image_angle_deg = (flip ? atan2(-M[2], -M[0]) : atan2(M[2], M[0])) * 180 / M_PI;
+    out->um_per_pixel = k;
+    /* singular values of B: from its Frobenius norm and determinant */
+    double f2 = B[0] * B[0] + B[1] * B[1] + B[2] * B[2] + B[3] * B[3], dB = fabs(B[0] * B[3] - B[1] * B[2]);
+    double root = sqrt(fmax(f2 * f2 / 4 - dB * dB, 0));
+    double smax = sqrt(f2 / 2 + root), smin = sqrt(fmax(f2 / 2 - root, 1e-300));
+    out->skew = smax / smin - 1;
+    double sum = 0, worst = 0;
+    for (int i = 0; i < n; i++) { /* predicted du = M^T ds / k */
+        double pu = (M[0] * ds[i][0] + M[2] * ds[i][1]) / k, pv = (M[1] * ds[i][0] + M[3] * ds[i][1]) / k;
+        double e = hypot(du[i][0] - pu, du[i][1] - pv);
+        sum += e * e, worst = fmax(worst, e);
+    }
+    out->residual_px = sqrt(sum / n);
+    out->residual_max_px = worst;
+    return 0;
+}

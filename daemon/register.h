@@ -1,0 +1,38 @@
+/* register.h — image registration and the camera <-> stage fit, for calibration.run.
+ *
+ * Pure functions (no I/O, no globals, no threads): they run on the motion thread, inside the
+ * calibration job, between moves.
+ *
+ * register_shift finds the shift d that moves image a onto image b (b(x) = a(x - d)) to about
+ * a hundredth of a pixel on a textured image: the peak of the windowed cross-correlation,
+ * refined by shifting b back by the estimate and measuring what is left (a window biases a large
+ * shift toward zero, a small one it does not).
+ *
+ * register_fit fits stage offsets ds (µm) to image shifts du (px) with the daemon's model
+ * (calibration.h): du = M^T ds / k, M a rotation perhaps with a mirror, k the µm per pixel.
+ * k = 1/sqrt|det A| of the least-squares A (du = A ds); M is the orthogonal matrix nearest to
+ * k A^T; the residuals are what the model leaves, in pixels.
+ */
+#ifndef FESLAD_REGISTER_H
+#define FESLAD_REGISTER_H
+
+#include <stddef.h>
+
+/* The largest power of two that fits both sides, at most 256: the crop that is registered. */
+int register_size(int w, int h);
+/* a, b: w x h images (row-major); the n x n centre crops are registered, n = register_size.
+ * 0, or -1 when out of memory. */
+int register_shift(const float *a, const float *b, int w, int h, double d[2]);
+
+struct register_fit {
+    double um_per_pixel;
+    double M[4];              /* image (u, v) -> stage (x, y), row-major */
+    double image_angle_deg;   /* with image_flip: [calibration]'s keys for M */
+    int image_flip;           /* 0 none, 1 x */
+    double residual_px, residual_max_px;
+    double skew;              /* how far A is from a scaled rotation: larger / smaller singular value - 1 */
+};
+/* n >= 2 pairs; -1 if the offsets do not span the plane. */
+int register_fit(const double (*ds)[2], const double (*du)[2], int n, struct register_fit *out);
+
+#endif
