@@ -14,6 +14,11 @@
 #include <stddef.h>
 #include <stdint.h>
 
+/* No reply is longer than this (as sent: compact JSON, ASCII): a larger result is replaced by a
+ * reply_too_large error naming its size, and the commands that can return much (plan's
+ * samples) page through it instead. */
+#define REPLY_MAX_BYTES (1024 * 1024)
+
 /* Where the reply to an internal request goes instead of a socket. */
 struct capture {
     json_t *reply; /* the whole reply object: {"id", "ok", "result"|"error"} */
