@@ -10,6 +10,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 /* What `feslad --sim` runs on: every device simulated, all in one world. */
 static const char SIM_CONFIG[] = "[stage]\ndriver = sim\nworld = feslad\n"
@@ -127,6 +130,63 @@ static int fail(char *err, size_t n, const char *fmt, ...)
     return -1;
 }
 
+/* A value as shown in a message: at most 80 bytes, never cut inside a UTF-8 character, control
+ * bytes and bytes that are not UTF-8 as \xNN; "nothing" for none. */
+static const char *shown(const char *v, char *out, size_t n)
+{
+    if (!v)
+        return "nothing";
+    size_t k = 0, i = 0, len = strlen(v);
+    while (i < len && i < 80 && k + 8 < n) {
+        unsigned char ch = (unsigned char)v[i];
+        size_t cl = ch < 0x80 ? 1 : (ch >> 5) == 6 ? 2 : (ch >> 4) == 14 ? 3 : (ch >> 3) == 30 ? 4 : 0;
+        int whole = cl > 1 && i + cl <= len;
+        for (size_t j = 1; whole && j < cl; j++)
+            whole = ((unsigned char)v[i + j] & 0xC0) == 0x80;
+        if (cl == 1 && ch >= 32 && ch != 127) {
+            out[k++] = (char)ch, i++;
+        } else if (whole && cl > 1) {
+            if (i + cl > 80)
+                break;
+            memcpy(out + k, v + i, cl), k += cl, i += cl;
+        } else {
+            k += (size_t)snprintf(out + k, n - k, "\\x%02x", ch), i++;
+        }
+    }
+    snprintf(out + k, n - k, "%s", i < len ? "..." : "");
+    return out;
+}
+
+/* Every refusal has one form (DESIGN §6, docs/daemon.md): "FILE:LINE: [section] key: problem
+ * (got value)", without :LINE when the value has no line (a command-line override) and
+ * without key for a problem of the whole section. */
+static int bad(const struct config *c, char *err, size_t n, int line, const char *section,
+               const char *key, const char *value, const char *fmt, ...)
+    __attribute__((format(printf, 8, 9)));
+static int bad(const struct config *c, char *err, size_t n, int line, const char *section,
+               const char *key, const char *value, const char *fmt, ...)
+{
+    char problem[400], at[16] = "", v[400], sec[400], k[400];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(problem, sizeof problem, fmt, ap);
+    va_end(ap);
+    if (line > 0)
+        snprintf(at, sizeof at, ":%d", line);
+    return fail(err, n, "%s%s: [%s]%s%s: %s (got %s)", c->source, at, shown(section, sec, sizeof sec),
+                key ? " " : "", key ? shown(key, k, sizeof k) : "", problem,
+                shown(value, v, sizeof v));
+}
+
+/* The line a key was given on (0: not from the file). */
+static int line_of(const struct config *c, const char *section, const char *key)
+{
+    for (size_t i = 0; i < c->n; i++)
+        if (!strcmp(c->e[i].section, section) && !strcmp(c->e[i].key, key))
+            return c->e[i].line;
+    return 0;
+}
+
 static char *trim(char *s)
 {
     while (isspace((unsigned char)*s))
@@ -148,66 +208,89 @@ static int known_section(const char *s)
     return 0;
 }
 
-static int parse_text(struct config *c, const char *text, char *err, size_t n)
+/* A section header line ("[name]", s trimmed): the name into section, or -1 after err. */
+static int header(const struct config *c, char *s, int line, char *section, size_t ns, char *err,
+                  size_t n)
+{
+    char orig[1024];
+    snprintf(orig, sizeof orig, "%s", s);
+    char *close = strchr(s, ']');
+    int alone = close && !close[1];
+    if (close)
+        *close = 0;
+    char *name = trim(s + 1);
+    if (!alone)
+        return bad(c, err, n, line, name, NULL, orig, "bad section header: a name in [ ] alone on its line");
+    if (strlen(name) >= ns || !known_section(name))
+        return bad(c, err, n, line, name, NULL, name,
+                   "unknown section; known: daemon, stage, shutter, gate, camera, calibration, "
+                   "safety, planner");
+    snprintf(section, ns, "%s", name);
+    return 0;
+}
+
+/* One "key = value" line (s trimmed) of section into c. */
+static int entry(struct config *c, char *s, int line, const char *section, char *err, size_t n)
+{
+    char *eq = strchr(s, '=');
+    if (!eq)
+        return bad(c, err, n, line, section[0] ? section : "none", NULL, s, "expected key = value");
+    *eq = 0;
+    char *key = trim(s), *value = trim(eq + 1);
+    if (!section[0])
+        return bad(c, err, n, line, "none", key, value, "outside any [section]");
+    if (!*key)
+        return bad(c, err, n, line, section, NULL, value, "a value without a key");
+    if (strspn(key, "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_") != strlen(key))
+        return bad(c, err, n, line, section, NULL, key, "a key is letters, digits and _");
+    if (strlen(key) >= sizeof c->e[0].key || strlen(value) >= sizeof c->e[0].value)
+        return bad(c, err, n, line, section, key, value, "key or value longer than %zu characters",
+                   strlen(key) >= sizeof c->e[0].key ? sizeof c->e[0].key - 1 : sizeof c->e[0].value - 1);
+    int first = line_of(c, section, key);
+    if (first)
+        return bad(c, err, n, line, section, key, value, "given twice (first on line %d)", first);
+    struct ini_entry *ne = realloc(c->e, (c->n + 1) * sizeof *ne);
+    if (!ne)
+        return fail(err, n, "out of memory");
+    c->e = ne;
+    struct ini_entry *e = &c->e[c->n++];
+    snprintf(e->section, sizeof e->section, "%s", section);
+    snprintf(e->key, sizeof e->key, "%s", key);
+    snprintf(e->value, sizeof e->value, "%s", value);
+    e->line = line;
+    return 0;
+}
+
+static int parse_text(struct config *c, const char *text, size_t size, char *err, size_t n)
 {
     char section[32] = "";
     int line = 0;
-    const char *p = text;
-    while (*p) {
-        const char *eol = strchr(p, '\n');
-        size_t len = eol ? (size_t)(eol - p) : strlen(p);
+    const char *p = text, *end = text + size;
+    while (p < end) {
+        const char *eol = memchr(p, '\n', (size_t)(end - p));
+        size_t len = eol ? (size_t)(eol - p) : (size_t)(end - p);
         line++;
         char buf[1024];
+        snprintf(buf, sizeof buf, "%.*s", (int)(len < sizeof buf ? len : sizeof buf - 1), p);
         if (len >= sizeof buf)
-            return fail(err, n, "%s:%d: line longer than %zu characters", c->source, line,
-                        sizeof buf - 1);
-        memcpy(buf, p, len);
-        buf[len] = 0;
+            return bad(c, err, n, line, section[0] ? section : "none", NULL, buf,
+                       "line longer than %zu characters", sizeof buf - 1);
+        if (memchr(p, 0, len))
+            return bad(c, err, n, line, section[0] ? section : "none", NULL, buf,
+                       "a NUL byte: not a text file");
         p += len + (eol ? 1 : 0);
         char *s = trim(buf);
         if (!*s || *s == '#' || *s == ';')
             continue;
-        if (*s == '[') {
-            char *close = strchr(s, ']');
-            if (!close || close[1])
-                return fail(err, n, "%s:%d: bad section header (got %s)", c->source, line, s);
-            *close = 0;
-            char *name = trim(s + 1);
-            if (!known_section(name))
-                return fail(err, n,
-                            "%s:%d: [%s]: unknown section (known: daemon, stage, shutter, gate, "
-                            "camera, calibration, safety, planner)",
-                            c->source, line, name);
-            snprintf(section, sizeof section, "%s", name);
-            continue;
-        }
-        char *eq = strchr(s, '=');
-        if (!eq)
-            return fail(err, n, "%s:%d: expected key = value (got %s)", c->source, line, s);
-        *eq = 0;
-        char *key = trim(s), *value = trim(eq + 1);
-        if (!section[0])
-            return fail(err, n, "%s:%d: %s: outside any [section]", c->source, line, key);
-        if (!*key || strlen(key) >= sizeof c->e[0].key || strlen(value) >= sizeof c->e[0].value)
-            return fail(err, n, "%s:%d: bad key or value too long (got %s)", c->source, line, key);
-        for (size_t i = 0; i < c->n; i++)
-            if (!strcmp(c->e[i].section, section) && !strcmp(c->e[i].key, key))
-                return fail(err, n, "%s:%d: [%s] %s: given twice (first on line %d)", c->source,
-                            line, section, key, c->e[i].line);
-        struct ini_entry *ne = realloc(c->e, (c->n + 1) * sizeof *ne);
-        if (!ne)
-            return fail(err, n, "out of memory");
-        c->e = ne;
-        struct ini_entry *e = &c->e[c->n++];
-        snprintf(e->section, sizeof e->section, "%s", section);
-        snprintf(e->key, sizeof e->key, "%s", key);
-        snprintf(e->value, sizeof e->value, "%s", value);
-        e->line = line;
+        if (*s == '[' ? header(c, s, line, section, sizeof section, err, n)
+                      : entry(c, s, line, section, err, n))
+            return -1;
     }
     return 0;
 }
 
-/* Parse one of the daemon's own sections into c with its table. */
+/* Parse one of the daemon's own sections into c with its table. The option parser says
+ * "[safety]: key: problem (got value)"; the key's line and the form are put back on. */
 static int parse_own(struct config *c, size_t which, char *err, size_t n)
 {
     struct fesla_option opts[64];
@@ -219,40 +302,167 @@ static int parse_own(struct config *c, size_t which, char *err, size_t n)
     struct fesla_derr de;
     char dev[40];
     snprintf(dev, sizeof dev, "[%s]", OWN[which].name);
-    if (fesla_options_parse(OWN[which].spec, &o, (char *)c + OWN[which].off, dev, &de)) {
-        /* "[safety]: key: ..." reads better as "[safety] key: ..." */
-        const char *m = de.message;
-        if (!strncmp(m, dev, strlen(dev)) && !strncmp(m + strlen(dev), ": ", 2))
-            return fail(err, n, "%s: %s %s", c->source, dev, m + strlen(dev) + 2);
-        return fail(err, n, "%s: %s", c->source, m);
-    }
-    return 0;
+    if (!fesla_options_parse(OWN[which].spec, &o, (char *)c + OWN[which].off, dev, &de))
+        return 0;
+    return config_option_error(c, OWN[which].name, de.message, err, n);
 }
 
-/* "a, b, c" into up to max numbers; returns how many, -1 if something is not a number. */
+int config_option_error(const struct config *c, const char *section, const char *message,
+                        char *err, size_t n)
+{
+    /* "NAME: key: problem (got value)", NAME the section with or without [ ] */
+    const char *m = message;
+    size_t sl = strlen(section);
+    if (m[0] == '[' && !strncmp(m + 1, section, sl) && m[sl + 1] == ']')
+        m += sl + 2;
+    else if (!strncmp(m, section, sl))
+        m += sl;
+    if (!strncmp(m, ": ", 2))
+        m += 2;
+    char key[64] = "";
+    size_t kl = strcspn(m, ": ");
+    if (m[kl] == ':' && kl < sizeof key) {
+        memcpy(key, m, kl);
+        key[kl] = 0;
+        m += kl + 1 + (m[kl + 1] == ' ');
+    }
+    for (size_t i = 0; i < kl; i++) /* options' keys are words (entry() saw to it) */
+        if (!isalnum((unsigned char)key[i]) && key[i] != '_')
+            key[0] = 0;
+    const char *value = key[0] ? config_get(c, section, key) : NULL;
+    int line = key[0] ? line_of(c, section, key) : 0;
+    if (!strstr(m, "(got "))
+        return bad(c, err, n, line, section, key[0] ? key : NULL, value, "%s", m);
+    char at[16] = "";
+    if (line > 0)
+        snprintf(at, sizeof at, ":%d", line);
+    return fail(err, n, "%s%s: [%s]%s%s: %s", c->source, at, section, key[0] ? " " : "", key, m);
+}
+
+/* "a, b, c": exactly max finite numbers, each item one number (no empty ones), into out; 0,
+ * or -1. */
 static int parse_list(const char *s, double *out, int max)
 {
-    int k = 0;
-    while (*s) {
-        while (*s == ' ' || *s == ',')
-            s++;
-        if (!*s)
-            break;
-        if (k == max)
-            return -1;
+    for (int k = 0; k < max; k++) {
         char *end;
         errno = 0;
         out[k] = strtod(s, &end);
         if (end == s || errno || !isfinite(out[k]))
             return -1;
-        k++;
-        s = end;
-        while (*s == ' ')
-            s++;
-        if (*s && *s != ',')
+        s = end + strspn(end, " \t");
+        if (k + 1 < max && *s++ != ',')
             return -1;
     }
-    return k;
+    return *s ? -1 : 0;
+}
+
+/* A ZeroMQ endpoint the daemon may bind: ipc:// an absolute path, tcp://host:port, inproc://. */
+static const char *endpoint_problem(const char *ep)
+{
+    if (!strncmp(ep, "ipc://", 6)) {
+        const char *path = ep + 6;
+        if (path[0] == '@' && path[1])
+            return NULL; /* the abstract namespace */
+        if (path[0] != '/' || strstr(path, "/../") || strstr(path, "/./") || path[strlen(path) - 1] == '/')
+            return "ipc:// needs an absolute path to a socket file, without . or .. parts";
+        return NULL;
+    }
+    if (!strncmp(ep, "tcp://", 6)) {
+        const char *colon = strrchr(ep + 6, ':');
+        char *end;
+        long port = colon ? strtol(colon + 1, &end, 10) : 0;
+        if (!colon || colon == ep + 6 || *end || port < 1 || port > 65535 || colon[1] == 0)
+            return "tcp:// needs host:port with a port in 1..65535";
+        return NULL;
+    }
+    if (!strncmp(ep, "inproc://", 9) && ep[9])
+        return NULL;
+    return "must be an endpoint: ipc:///absolute/path, tcp://host:port or inproc://name";
+}
+
+/* The [daemon] values the option table cannot judge: endpoints and absolute paths. */
+static int check_daemon(struct config *c, char *err, size_t n)
+{
+    const struct daemon_cfg *d = &c->daemon;
+    const char *eps[2][2] = {{"command", d->command}, {"events", d->events}};
+    for (int i = 0; i < 2; i++) {
+        const char *why = endpoint_problem(eps[i][1]);
+        if (why)
+            return bad(c, err, n, line_of(c, "daemon", eps[i][0]), "daemon", eps[i][0], eps[i][1],
+                       "%s", why);
+    }
+    if (!strcmp(d->command, d->events))
+        return bad(c, err, n, line_of(c, "daemon", "events"), "daemon", "events", d->events,
+                   "must differ from command");
+    const char *paths[4][2] = {{"data_dir", d->data_dir}, {"plugin_dir", d->plugin_dir},
+                               {"server_key", d->server_key}, {"clients", d->clients}};
+    for (int i = 0; i < 4; i++)
+        if ((i == 0 || paths[i][1][0]) && paths[i][1][0] != '/')
+            return bad(c, err, n, line_of(c, "daemon", paths[i][0]), "daemon", paths[i][0],
+                       paths[i][1], "must be an absolute path");
+    if (d->auth == 1 && (!d->server_key[0] || !d->clients[0]))
+        return bad(c, err, n, line_of(c, "daemon", "auth"), "daemon", "auth", "curve",
+                   "curve needs server_key and clients");
+    return 0;
+}
+
+static int check_calibration(struct config *c, char *err, size_t n)
+{
+    const struct calibration_cfg *cal = &c->calibration;
+    double v[3];
+    if (parse_list(cal->axis_signs, v, 3) || fabs(fabs(v[0]) - 1) > 0 || fabs(fabs(v[1]) - 1) > 0 ||
+        fabs(fabs(v[2]) - 1) > 0)
+        return bad(c, err, n, line_of(c, "calibration", "axis_signs"), "calibration", "axis_signs",
+                   cal->axis_signs, "must be three of 1 or -1, as 1, -1, 1");
+    if (cal->focus_pixel[0] && (parse_list(cal->focus_pixel, v, 2) || v[0] < 0 || v[1] < 0))
+        return bad(c, err, n, line_of(c, "calibration", "focus_pixel"), "calibration",
+                   "focus_pixel", cal->focus_pixel, "must be u, v: two pixel positions >= 0");
+    return 0;
+}
+
+static int check_devices(struct config *c, char *err, size_t n)
+{
+    for (int i = 0; DEVICE_SECTIONS[i]; i++) {
+        int line = 0;
+        for (size_t k = 0; k < c->n && !line; k++)
+            if (!strcmp(c->e[k].section, DEVICE_SECTIONS[i]))
+                line = c->e[k].line;
+        const char *drv = config_get(c, DEVICE_SECTIONS[i], "driver");
+        if (line && !drv)
+            return bad(c, err, n, line, DEVICE_SECTIONS[i], "driver", NULL,
+                       "missing; name a module, e.g. driver = sim");
+        if (!drv && i < 3) /* a cutting instrument needs these; the camera is optional */
+            return bad(c, err, n, 0, DEVICE_SECTIONS[i], "driver", NULL,
+                       "missing: the instrument needs a %s", DEVICE_SECTIONS[i]);
+        if (drv && (!*drv || strspn(drv, "abcdefghijklmnopqrstuvwxyz0123456789-_") != strlen(drv)))
+            return bad(c, err, n, line_of(c, DEVICE_SECTIONS[i], "driver"), DEVICE_SECTIONS[i],
+                       "driver", drv, "must be a module name (letters, digits, - and _)");
+    }
+    return 0;
+}
+
+/* [planner] model: p545, identified, or a model file, read whole (a regular file only: a FIFO
+ * or a device would block or never end). */
+static int check_model(struct config *c, char *err, size_t n)
+{
+    fesla_model_p545(&c->model);
+    snprintf(c->model_source, sizeof c->model_source, "p545 (the prior)");
+    const char *path = c->planner.model;
+    if (!strcmp(path, "p545") || !strcmp(path, "identified"))
+        return 0;
+    int line = line_of(c, "planner", "model");
+    snprintf(c->model_source, sizeof c->model_source, "%s", path);
+    char text[65536], why[200];
+    ssize_t len = config_read_file(path, text, sizeof text, why, sizeof why);
+    if (len < 0)
+        return bad(c, err, n, line, "planner", "model", path, "%s", why);
+    fesla_error pe;
+    if (fesla_model_parse(&c->model, text, (size_t)len, &pe)) {
+        char v[200];
+        return bad(c, err, n, line, "planner", "model", path, "%s: %s (got %s)", pe.field,
+                   pe.problem, shown(pe.value, v, sizeof v));
+    }
+    return 0;
 }
 
 static int check(struct config *c, char *err, size_t n)
@@ -260,85 +470,54 @@ static int check(struct config *c, char *err, size_t n)
     for (size_t i = 0; i < NOWN; i++)
         if (parse_own(c, i, err, n))
             return -1;
-    const struct calibration_cfg *cal = &c->calibration;
-    double v[3];
-    if (parse_list(cal->axis_signs, v, 3) != 3 || fabs(fabs(v[0]) - 1) > 0 ||
-        fabs(fabs(v[1]) - 1) > 0 || fabs(fabs(v[2]) - 1) > 0)
-        return fail(err, n, "%s: [calibration] axis_signs: must be three of 1 or -1 (got %s)",
-                    c->source, cal->axis_signs);
-    if (cal->focus_pixel[0] && parse_list(cal->focus_pixel, v, 2) != 2)
-        return fail(err, n, "%s: [calibration] focus_pixel: must be u, v (got %s)", c->source,
-                    cal->focus_pixel);
-    for (int i = 0; DEVICE_SECTIONS[i]; i++) {
-        int has_section = 0;
-        for (size_t k = 0; k < c->n; k++)
-            has_section |= !strcmp(c->e[k].section, DEVICE_SECTIONS[i]);
-        if (has_section && !config_get(c, DEVICE_SECTIONS[i], "driver"))
-            return fail(err, n, "%s: [%s] driver: missing (name a module, e.g. driver = sim)",
-                        c->source, DEVICE_SECTIONS[i]);
+    if (check_daemon(c, err, n) || check_calibration(c, err, n) || check_devices(c, err, n))
+        return -1;
+    return check_model(c, err, n);
+}
+
+ssize_t config_read_file(const char *path, char *buf, size_t size, char *why, size_t n)
+{
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
+    struct stat st;
+    if (fd < 0)
+        return snprintf(why, n, "cannot open: %s", strerror(errno)), -1;
+    if (fstat(fd, &st) || !S_ISREG(st.st_mode)) {
+        close(fd);
+        return snprintf(why, n, "not a regular file"), -1;
     }
-    for (int i = 0; i < 3; i++) /* a cutting instrument needs these; the camera is optional */
-        if (!config_get(c, DEVICE_SECTIONS[i], "driver"))
-            return fail(err, n, "%s: [%s]: missing (the instrument needs a %s)", c->source,
-                        DEVICE_SECTIONS[i], DEVICE_SECTIONS[i]);
-    if (c->daemon.auth == 1 && (!c->daemon.server_key[0] || !c->daemon.clients[0]))
-        return fail(err, n, "%s: [daemon] auth: curve needs server_key and clients", c->source);
-    /* the planner's stage model */
-    fesla_model_p545(&c->model);
-    snprintf(c->model_source, sizeof c->model_source, "p545 (the prior)");
-    if (strcmp(c->planner.model, "p545") && strcmp(c->planner.model, "identified")) {
-        snprintf(c->model_source, sizeof c->model_source, "%s", c->planner.model);
-        FILE *f = fopen(c->planner.model, "rb");
-        if (!f)
-            return fail(err, n, "%s: [planner] model: cannot open (got %s: %s)", c->source,
-                        c->planner.model, strerror(errno));
-        char text[65536];
-        size_t len = fread(text, 1, sizeof text - 1, f);
-        fclose(f);
-        text[len] = 0;
-        fesla_error pe;
-        if (fesla_model_parse(&c->model, text, len, &pe))
-            return fail(err, n, "%s: [planner] model: %s: %s: %s (got %s)", c->source,
-                        c->planner.model, pe.field, pe.problem, pe.value);
+    if ((size_t)st.st_size >= size) {
+        close(fd);
+        return snprintf(why, n, "larger than %zu bytes", size - 1), -1;
     }
-    return 0;
+    size_t len = 0;
+    ssize_t got;
+    while (len < size - 1 && (got = read(fd, buf + len, size - 1 - len)) > 0)
+        len += (size_t)got;
+    close(fd);
+    buf[len] = 0;
+    return (ssize_t)len;
 }
 
 int config_load(struct config *c, const char *path, char *err, size_t n)
 {
     memset(c, 0, sizeof *c);
     const char *text = SIM_CONFIG;
+    size_t len = sizeof SIM_CONFIG - 1;
     char *file = NULL;
     if (path) {
         snprintf(c->source, sizeof c->source, "%s", path);
-        FILE *f = fopen(path, "rb");
-        if (!f)
-            return fail(err, n, "%s: cannot open: %s", path, strerror(errno));
-        size_t cap = 1 << 16, len = 0;
-        file = malloc(cap + 1);
-        size_t got;
-        while (file && (got = fread(file + len, 1, cap - len, f)) > 0) {
-            len += got;
-            if (len == cap)
-                break;
-        }
-        fclose(f);
-        if (!file)
-            return fail(err, n, "out of memory");
-        if (len == cap) {
+        size_t cap = 1 << 16;
+        char why[200];
+        ssize_t got = (file = malloc(cap)) ? config_read_file(path, file, cap, why, sizeof why) : -1;
+        if (got < 0) {
             free(file);
-            return fail(err, n, "%s: larger than %zu bytes", path, cap);
+            return fail(err, n, "%s: %s", path, file ? why : "out of memory");
         }
-        file[len] = 0;
-        if (memchr(file, 0, len)) {
-            free(file);
-            return fail(err, n, "%s: not a text file (NUL byte)", path);
-        }
-        text = file;
+        text = file, len = (size_t)got;
     } else {
         snprintf(c->source, sizeof c->source, "built-in --sim configuration");
     }
-    int rc = parse_text(c, text, err, n);
+    int rc = parse_text(c, text, len, err, n);
     free(file);
     if (!rc)
         rc = check(c, err, n);
@@ -372,7 +551,7 @@ int config_set(struct config *c, const char *section, const char *key, const cha
         e->line = 0;
     }
     if (strlen(value) >= sizeof e->value)
-        return fail(err, n, "[%s] %s: too long", section, key);
+        return bad(c, err, n, 0, section, key, value, "longer than %zu characters", sizeof e->value - 1);
     snprintf(e->value, sizeof e->value, "%s", value);
     return check(c, err, n);
 }

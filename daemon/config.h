@@ -14,6 +14,7 @@
 
 #include <jansson.h>
 #include <stddef.h>
+#include <sys/types.h>
 
 struct ini_entry {
     char section[32];
@@ -74,13 +75,23 @@ struct config {
 };
 
 /* Parse a file (or the built-in sim configuration when path is NULL); on failure err gets
- * "SOURCE:LINE: problem" or "SOURCE: [section] key: problem (got value)". */
+ * "SOURCE:LINE: [section] key: problem (got value)" (no :LINE for a value that is not from the
+ * file, no key for a problem of a whole section). Endpoints, paths, lists and the model file
+ * are checked here too; each device section's own options are the driver's (instrument.c). */
 int config_load(struct config *c, const char *path, char *err, size_t n);
 void config_free(struct config *c);
 
 /* Override one [daemon] value (command-line flags). */
 int config_set(struct config *c, const char *section, const char *key, const char *value,
                char *err, size_t n);
+
+/* A driver's or an option table's "NAME: key: problem (got value)" about section, in the form
+ * above with the key's line; always -1. */
+int config_option_error(const struct config *c, const char *section, const char *message,
+                        char *err, size_t n);
+/* Read a regular file whole into buf (NUL-terminated): its length, or -1 with why ("cannot
+ * open: ...", "not a regular file", "larger than N bytes"). Never blocks on a FIFO or device. */
+ssize_t config_read_file(const char *path, char *buf, size_t size, char *why, size_t n);
 
 const char *config_get(const struct config *c, const char *section, const char *key);
 /* The options of a device section (everything but `driver`), pointing into c. */

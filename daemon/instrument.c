@@ -45,12 +45,8 @@ int instrument_check(const struct config *c, const char *plugin_dir, char *err, 
         struct fesla_option opts[64];
         struct fesla_options o = {config_device_options(c, SECTION[i], opts, 64), opts};
         struct fesla_derr de;
-        if (fesla_loader_check_options(l, drv, KIND[i], SECTION[i], &o, &de)) {
-            snprintf(err, n, "%s: [%s] %s", c->source, SECTION[i],
-                     strncmp(de.message, SECTION[i], strlen(SECTION[i])) ? de.message
-                                                                          : de.message + strlen(SECTION[i]) + 2);
-            rc = -1;
-        }
+        if (fesla_loader_check_options(l, drv, KIND[i], SECTION[i], &o, &de))
+            rc = config_option_error(c, SECTION[i], de.message, err, n);
     }
     fesla_loader_free(l);
     return rc;

@@ -220,16 +220,16 @@ static int find_factory(const struct fesla_loader *l, const char *driver, uint32
                     strcat(have, ", ");
                 strcat(have, l->e[i].mod->name);
             }
-        return fesla_fail(err, FESLA_E_INVALID, "%s: driver = %s: no such driver module (have: %s)",
-                          name, driver, have[0] ? have : "none");
+        return fesla_fail(err, FESLA_E_INVALID, "%s: driver: no such driver module; have: %s (got %s)",
+                          name, have[0] ? have : "none", driver);
     }
     for (size_t i = 0; i < m->nfactories; i++)
         if (m->factories[i]->kind == kind) {
             *out = m->factories[i];
             return FESLA_OK;
         }
-    return fesla_fail(err, FESLA_E_INVALID, "%s: driver = %s: it provides no %s", name, driver,
-                      fesla_kind_name(kind));
+    return fesla_fail(err, FESLA_E_INVALID, "%s: driver: the module provides no %s (got %s)", name,
+                      fesla_kind_name(kind), driver);
 }
 
 int fesla_loader_create(const struct fesla_loader *l, const char *driver, uint32_t kind,

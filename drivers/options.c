@@ -151,7 +151,7 @@ int fesla_options_parse(const struct fesla_option_spec *spec, const struct fesla
                               device, o->key, o->value ? o->value : "", known);
         }
         if (!o->value)
-            return fesla_fail(err, FESLA_E_INVALID, "%s: %s: needs a value", device, o->key);
+            return fesla_fail(err, FESLA_E_INVALID, "%s: %s: needs a value (got nothing)", device, o->key);
         int rc = set_one(s, o->value, out, device, err);
         if (rc)
             return rc;

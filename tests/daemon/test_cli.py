@@ -5,6 +5,7 @@ naming the section and key (and the value); --version and --help; a second daemo
 endpoint is refused instead of silently taking it over, and a stale socket file is not.
 """
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -88,6 +89,15 @@ def test_bad_configs_name_the_key():
         ("key = value\n", "outside any [section]"),
         ("[safety\n", "bad section header"),
         ("[safety]\njust words\n", "expected key = value"),
+        ("[daemon]\ncommand = ../../x\n", "[daemon] command: must be an endpoint"),
+        ("[daemon]\nevents = ipc://relative/events\n", "[daemon] events: ipc:// needs an absolute path"),
+        ("[daemon]\ncommand = tcp://127.0.0.1:99999\n", "[daemon] command: tcp://"),
+        ("[daemon]\ndata_dir = data\n", "[daemon] data_dir: must be an absolute path (got data)"),
+        ("[calibration]\naxis_signs = 1,,1,1\n", "[calibration] axis_signs: must be three of 1 or -1"),
+        ("[calibration]\naxis_signs = 1, 1\n", "(got 1, 1)"),
+        ("[calibration]\nfocus_pixel = 3,\n", "[calibration] focus_pixel"),
+        ("[safety]\nmax arm = 3\n", "a key is letters, digits and _ (got max arm)"),
+        ("[safety]\ndwell_ms = \xc3\xa9\xc3\xa9\n", "(got \xc3\xa9\xc3\xa9)"),
     ]
     base = "".join("[%s]\ndriver = sim\n" % s for s in ("stage", "shutter", "gate"))
     for extra, want in cases:
@@ -95,10 +105,35 @@ def test_bad_configs_name_the_key():
         rc, out = check(text)
         assert rc == 2, (extra, rc, out)
         assert want in out, (extra, want, out)
+        assert documented(out), (extra, out)
     rc, out = check("[shutter]\ndriver = sim\n[gate]\ndriver = sim\n")
-    assert rc == 2 and "[stage]: missing" in out, out
+    assert rc == 2 and "[stage] driver: missing" in out and documented(out), out
     r = subprocess.run([FESLAD, "--check-config", "/nonexistent.conf"], capture_output=True, text=True)
     assert r.returncode == 2 and "cannot open" in r.stderr, r
+
+
+# The documented form of every refusal: "FILE:LINE: [section] key: problem (got value)", the
+# line left out for a value not from the file and the key for a problem of a whole section.
+FORM = re.compile(r"^\S+?(:\d+)?: \[[^\]\n]+\]( [A-Za-z0-9_]+)?: .+ \(got .*\)$")
+
+
+def documented(out):
+    lines = [l for l in out.splitlines() if l.strip()]
+    return len(lines) >= 1 and bool(FORM.match(lines[-1].split("feslad: ", 1)[-1]))
+
+
+def test_a_model_fifo_or_device_is_refused_not_waited_on():
+    d = tempfile.mkdtemp()
+    fifo = os.path.join(d, "model.fifo")
+    os.mkfifo(fifo)
+    base = "".join("[%s]\ndriver = sim\n" % s for s in ("stage", "shutter", "gate"))
+    for path in (fifo, "/dev/zero", d):
+        rc, out = check("[planner]\nmodel = %s\n" % path + base)  # timeout=30 in check()
+        assert rc == 2 and "[planner] model: not a regular file (got %s)" % path in out, out
+        assert documented(out), out
+    rc, out = subprocess.run([FESLAD, "--check-config", fifo], capture_output=True, text=True,
+                             timeout=30).returncode, ""
+    assert rc == 2
 
 
 def test_version_help_and_usage():
@@ -142,5 +177,6 @@ def test_one_daemon_per_endpoint():
 
 
 if __name__ == "__main__":
-    run_tests([test_good_config, test_bad_configs_name_the_key, test_version_help_and_usage,
+    run_tests([test_good_config, test_bad_configs_name_the_key,
+               test_a_model_fifo_or_device_is_refused_not_waited_on, test_version_help_and_usage,
                test_one_daemon_per_endpoint])

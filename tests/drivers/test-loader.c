@@ -66,8 +66,8 @@ static void test_create_errors(void **st)
     void *dev = NULL;
     assert_int_equal(fesla_loader_create(l, "nope", FESLA_KIND_STAGE, &host, "stage", NULL, &dev, &e),
                      FESLA_E_INVALID);
-    assert_non_null(strstr(e.message, "stage: driver = nope: no such driver module (have: "));
-    assert_non_null(strstr(strstr(e.message, "(have: "), "sim")); /* the list names what there is */
+    assert_non_null(strstr(e.message, "stage: driver: no such driver module; have: "));
+    assert_non_null(strstr(strstr(e.message, "have: "), "sim")); /* the list names what there is */
     struct fesla_option bad = {"speed", "11"};
     struct fesla_options opts = {1, &bad};
     assert_int_equal(fesla_loader_create(l, "sim", FESLA_KIND_STAGE, &host, "stage", &opts, &dev, &e),
