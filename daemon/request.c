@@ -10,15 +10,38 @@
 #include <string.h>
 #include <zmq.h>
 
+/* The reply that goes out instead of one over REPLY_MAX_BYTES (takes msg). */
+static json_t *too_large(json_t *msg, size_t len)
+{
+    char m[300];
+    snprintf(m, sizeof m,
+             "the reply would be %zu bytes, over the limit of %d; ask for less (a plan's samples "
+             "come a page at a time: first, count)",
+             len, REPLY_MAX_BYTES);
+    json_t *id = json_incref(json_object_get(msg, "id"));
+    json_decref(msg);
+    return json_pack("{sosbs{ssss}}", "id", id ? id : json_null(), "ok", 0, "error", "code",
+                     "reply_too_large", "message", m);
+}
+
 static void send_reply(const struct request *r, json_t *msg)
 {
+    char *text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
+    size_t len = text ? strlen(text) : 0;
+    if (len > REPLY_MAX_BYTES) {
+        free(text);
+        msg = too_large(msg, len);
+        text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
+        len = text ? strlen(text) : 0;
+        log_warn("%s: a reply of %zu bytes was refused (reply_too_large)", r->cmd ? r->cmd : "?", len);
+    }
     if (r->capture) { /* an internal request: the caller reads it from there (if still there) */
+        free(text);
         json_decref(r->capture->reply);
         r->capture->reply = msg;
         r->capture->done = 1;
         return;
     }
-    char *text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
     json_decref(msg);
     if (!text || !r->sock) {
         free(text);
@@ -28,8 +51,32 @@ static void send_reply(const struct request *r, json_t *msg)
     zmq_send(r->sock, r->ident, r->ident_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
     if (r->delim)
         zmq_send(r->sock, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    zmq_send(r->sock, text, strlen(text), ZMQ_DONTWAIT);
+    zmq_send(r->sock, text, len, ZMQ_DONTWAIT);
     free(text);
+}
+
+/* Make s valid UTF-8 in place: a message quotes clients' bytes and files, and may have been
+ * cut inside a character; every byte that is not part of a whole character becomes '?'. */
+void utf8_clean(char *s)
+{
+    for (unsigned char *p = (unsigned char *)s; *p;) {
+        size_t cl = *p < 0x80 ? 1 : (*p >> 5) == 6 ? 2 : (*p >> 4) == 14 ? 3 : (*p >> 3) == 30 ? 4 : 0;
+        int whole = cl >= 1;
+        for (size_t j = 1; whole && j < cl; j++)
+            whole = (p[j] & 0xC0) == 0x80;
+        if (whole && cl == 2 && *p < 0xC2) /* overlong */
+            whole = 0;
+        if (whole && cl > 1) {
+            /* jansson's own check is the judge (surrogates, overlongs of 3 and 4 bytes) */
+            json_t *t = json_stringn((const char *)p, cl);
+            whole = t != NULL;
+            json_decref(t);
+        }
+        if (!whole)
+            *p++ = '?';
+        else
+            p += cl;
+    }
 }
 
 void reply_ok(const struct request *r, json_t *result)
@@ -46,9 +93,8 @@ void reply_error(const struct request *r, const char *code, const char *field, c
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
+    utf8_clean(msg);
     json_t *e = json_pack("{ssss}", "code", code, "message", msg);
-    if (!e) /* a message that is not valid UTF-8 (it quotes the client's bytes) */
-        e = json_pack("{ssss}", "code", code, "message", "(message not printable)");
     if (field && *field)
         json_object_set_new(e, "field", json_string(field));
     send_reply(r, json_pack("{sOsbso}", "id", r->id ? r->id : json_null(), "ok", 0, "error", e));

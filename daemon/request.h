@@ -44,6 +44,8 @@ void reply_ok(const struct request *r, json_t *result); /* takes result */
 void reply_error(const struct request *r, const char *code, const char *field, const char *fmt,
                  ...) __attribute__((format(printf, 4, 5)));
 void request_release(struct request *r);
+/* Replace every byte of s that is not part of a whole UTF-8 character by '?'. */
+void utf8_clean(char *s);
 /* What a reply needs later: the route back and the id (not the request's body). */
 void request_keep(struct request *dst, const struct request *src);
 

@@ -83,7 +83,9 @@ static void *open_socket(struct daemon *d, int type, const char *ep, char *err, 
         return NULL;
     void *s = zmq_socket(d->zctx, type);
     int linger = 0, hwm = 1000, one = 1;
-    int64_t maxmsg = 64 * 1024 * 1024; /* libzmq drops the peer beyond this; we reply below it */
+    /* libzmq drops a peer whose message is larger than this, without a word; everything below
+     * it gets a reply, bad_request past [daemon] max_request_bytes (at most 64 MiB) */
+    int64_t maxmsg = (int64_t)1 << 30;
     zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
     zmq_setsockopt(s, ZMQ_SNDHWM, &hwm, sizeof hwm);
     zmq_setsockopt(s, ZMQ_MAXMSGSIZE, &maxmsg, sizeof maxmsg);
@@ -173,6 +175,36 @@ static int bad_request(struct daemon *d, const struct request *r, const char *fi
     return -1;
 }
 
+/* The first string in v holding a NUL byte (\u0000, which C strings cannot carry): 1 with its
+ * place ("args.path", "args.steps[2].label") in at. */
+static int find_nul(const json_t *v, char *at, size_t n)
+{
+    size_t len = strlen(at);
+    if (json_is_string(v))
+        return strlen(json_string_value(v)) != json_string_length(v);
+    if (json_is_array(v)) {
+        size_t i;
+        const json_t *x;
+        json_array_foreach(v, i, x)
+        {
+            snprintf(at + len, n - len, "[%zu]", i);
+            if (find_nul(x, at, n))
+                return 1;
+        }
+    } else if (json_is_object(v)) {
+        const char *k;
+        const json_t *x;
+        json_object_foreach((json_t *)v, k, x)
+        {
+            snprintf(at + len, n - len, "%s%.60s", len ? "." : "", k);
+            if (find_nul(x, at, n))
+                return 1;
+        }
+    }
+    at[len] = 0;
+    return 0;
+}
+
 /* The payload as a request object: root, id, cmd and args set, or -1 after replying. */
 static int parse_request(struct daemon *d, struct request *r, const void *data, size_t len)
 {
@@ -184,7 +216,7 @@ static int parse_request(struct daemon *d, struct request *r, const void *data, 
         return bad_request(d, r, NULL, m);
     }
     json_error_t je;
-    r->root = json_loadb(data, len, 0, &je);
+    r->root = json_loadb(data, len, JSON_ALLOW_NUL, &je);
     if (!r->root) {
         char ex[200];
         excerpt(data, len, ex, sizeof ex);
@@ -194,6 +226,11 @@ static int parse_request(struct daemon *d, struct request *r, const void *data, 
     if (!json_is_object(r->root))
         return bad_request(d, r, NULL, "a request must be a JSON object");
     r->id = json_incref(json_object_get(r->root, "id"));
+    char at[256] = "";
+    if (find_nul(r->root, at, sizeof at)) {
+        snprintf(m, sizeof m, "%s: a string may not hold a NUL character (\\u0000)", at);
+        return bad_request(d, r, at, m);
+    }
     json_t *cmd = json_object_get(r->root, "cmd");
     if (!json_is_string(cmd))
         return bad_request(d, r, "cmd", cmd ? "cmd: must be a string" : "cmd: missing");

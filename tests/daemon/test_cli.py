@@ -4,6 +4,7 @@
 naming the section and key (and the value); --version and --help; a second daemon on the same
 endpoint is refused instead of silently taking it over, and a stale socket file is not.
 """
+import json
 import os
 import re
 import socket
@@ -136,6 +137,26 @@ def test_a_model_fifo_or_device_is_refused_not_waited_on():
     assert rc == 2
 
 
+def test_every_request_gets_a_bounded_reply():
+    """Over the real socket: a request past 64 MiB, a NUL in a string and a value cut inside a
+    UTF-8 character each get an error naming what is wrong, and the daemon goes on."""
+    with Daemon() as d:
+        big = b'{"id": 9, "cmd": "status", "args": {"x": "' + b"a" * (65 << 20) + b'"}}'
+        d.send_raw([big])
+        r = d.recv(timeout=120)
+        assert not r["ok"] and r["error"]["code"] == "bad_request", r
+        assert "exceeds the limit" in r["error"]["message"] and len(json.dumps(r)) < 2000, r
+        d.send_raw([b'{"id": 10, "cmd": "status", "args": {"path": "a\\u0000b"}}'])
+        r = d.recv()
+        assert r["id"] == 10 and r["error"]["code"] == "bad_request", r
+        assert r["error"]["field"] == "args.path" and "NUL" in r["error"]["message"], r
+        label = "\u00e9" * 100  # 200 bytes of UTF-8: any cut at 80 bytes is inside a character
+        r = d.call("arm", seconds=label)
+        assert r["error"]["field"] == "seconds" and "\u00e9" * 30 in r["error"]["message"], r
+        assert "not printable" not in r["error"]["message"], r
+        assert d.ok("status")["state"] == "idle"
+
+
 def test_version_help_and_usage():
     r = subprocess.run([FESLAD, "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("feslad ") and "API 1" in r.stdout, r
@@ -179,4 +200,4 @@ def test_one_daemon_per_endpoint():
 if __name__ == "__main__":
     run_tests([test_good_config, test_bad_configs_name_the_key,
                test_a_model_fifo_or_device_is_refused_not_waited_on, test_version_help_and_usage,
-               test_one_daemon_per_endpoint])
+               test_one_daemon_per_endpoint, test_every_request_gets_a_bounded_reply])
