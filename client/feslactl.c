@@ -653,6 +653,39 @@ static int write_svg(const char *file, json_t *plan, json_t *calibration)
     return bad ? 1 : 0;
 }
 
+/* The daemon sends a plan's samples a page at a time: fetch the rest into plan's "samples"
+ * (its cmd, gate and shutter grow). 0, or -1 with e set. */
+static int all_samples(json_t *args, json_t *plan, fesla_client_error *e)
+{
+    json_t *s = json_object_get(plan, "samples");
+    while (json_is_integer(json_object_get(s, "next"))) {
+        json_t *a = json_deep_copy(args);
+        json_object_set(a, "first", json_object_get(s, "next"));
+        json_object_set_new(a, "count", json_integer(20000));
+        json_t *more = fesla_call(C, "plan", a, e);
+        json_t *ms = json_object_get(more, "samples");
+        if (!ms) {
+            json_decref(more);
+            return -1;
+        }
+        json_array_extend(json_object_get(s, "cmd"), json_object_get(ms, "cmd"));
+        const char *keys[2] = {"gate", "shutter"};
+        for (int k = 0; k < 2; k++) {
+            char *joined = NULL;
+            if (asprintf(&joined, "%s%s", json_string_value(json_object_get(s, keys[k])),
+                         json_string_value(json_object_get(ms, keys[k]))) < 0) {
+                json_decref(more);
+                return -1;
+            }
+            json_object_set_new(s, keys[k], json_string(joined));
+            free(joined);
+        }
+        json_object_set(s, "next", json_object_get(ms, "next"));
+        json_decref(more);
+    }
+    return 0;
+}
+
 static int write_csv(const char *file, json_t *plan)
 {
     json_t *s = json_object_get(plan, "samples");
@@ -745,7 +778,13 @@ static int cmd_plan(int argc, char **argv)
             json_object_set_new(args, "anchor", json_pack("{s[fff]}", "stage", a.v[0], a.v[1], a.v[2]));
         else if (a.kind == FESLA_ANCHOR_PIXEL)
             json_object_set_new(args, "anchor", json_pack("{s[ff]}", "pixel", a.v[0], a.v[1]));
+        json_t *keep = csv ? json_deep_copy(args) : NULL;
         res = fesla_call(C, "plan", args, &e);
+        if (res && csv && all_samples(keep, res, &e)) {
+            json_decref(res);
+            res = NULL;
+        }
+        json_decref(keep);
         json_t *conf = res && svg ? fesla_config_get(C, &e) : NULL;
         int bad = res && svg && (!conf || write_svg(svg, res, json_object_get(conf, "calibration")));
         json_decref(conf);

@@ -76,7 +76,7 @@ static void *camera_main(void *arg)
     int64_t t0 = fesla_now_ns(), last = -1;
     int quiet_ms = 0, limit_ms = (int)fmax(2000, 10e3 * q->a.cam.interval_s);
     if (!scratch || cam->ops->start(cam, q->a.frames, &e)) {
-        set_error(q, "camera: %s", scratch ? e.message : "out of memory");
+        set_error(q, "camera: %s", scratch ? device_message("camera", e.message) : "out of memory");
         free(scratch);
         atomic_store(&q->cam_done, 1);
         return NULL;
@@ -96,13 +96,13 @@ static void *camera_main(void *arg)
         int rc = cam->ops->read_frame(cam, &f, 100, &e);
         if (rc == FESLA_E_TIMEOUT) {
             if ((quiet_ms += 100) >= limit_ms) {
-                set_error(q, "camera: no frame for %d ms: %s", quiet_ms, e.message);
+                set_error(q, "camera: no frame for %d ms: %s", quiet_ms, device_message("camera", e.message));
                 break;
             }
             continue;
         }
         if (rc != FESLA_OK && rc != FESLA_E_OVERRUN) {
-            set_error(q, "camera: %s", e.message);
+            set_error(q, "camera: %s", device_message("camera", e.message));
             break;
         }
         quiet_ms = 0;
@@ -395,7 +395,7 @@ int acquisition_start(struct acquisition *q, void *zctx, const char *endpoint,
     q->frame_px = (size_t)info->width * info->height;
     struct fesla_derr e = {0, ""};
     if (in->camera->ops->configure(in->camera, &a->cam, &e)) {
-        snprintf(err, n, "camera: %s", e.message);
+        snprintf(err, n, "camera: %s", device_message("camera", e.message));
         return -1;
     }
     size_t slot = (sizeof(struct slot) + q->frame_px * 2 + 63) / 64 * 64;

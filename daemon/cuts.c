@@ -175,13 +175,37 @@ static int get_detail(const struct request *r, int *detail)
     return 0;
 }
 
+/* detail "samples" comes a page at a time: first (0) and count (SAMPLES_PAGE, at most
+ * SAMPLES_PAGE_MAX), so that the reply stays under REPLY_MAX_BYTES. */
+#define SAMPLES_PAGE 5000
+#define SAMPLES_PAGE_MAX 20000
+static int get_page(const struct request *r, int detail, int64_t *first, int64_t *count)
+{
+    double v[2] = {0, SAMPLES_PAGE};
+    const char *names[2] = {"first", "count"};
+    for (int i = 0; i < 2; i++) {
+        json_t *a = json_object_get(r->args, names[i]);
+        int rc = arg_number(r, r->args, names[i], names[i], &v[i], 0, i, i ? SAMPLES_PAGE_MAX : 1e12);
+        if (rc < 0)
+            return -1;
+        if (rc && v[i] != floor(v[i]))
+            return arg_bad(r, names[i], a, "must be a whole number");
+        if (rc && detail != 2)
+            return arg_bad(r, names[i], a, "pages the samples: only with detail \"samples\"");
+    }
+    *first = (int64_t)v[0], *count = (int64_t)v[1];
+    return 0;
+}
+
 static void cmd_plan(struct daemon *d, struct request *r)
 {
-    static const char *const known[] = {"pattern", "anchor", "detail", NULL};
+    static const char *const known[] = {"pattern", "anchor", "detail", "first", "count", NULL};
     int detail = 0;
+    int64_t first, count;
     double anchor[3];
     fesla_pattern *pat;
-    if (get_detail(r, &detail) || arg_known(r, known) || get_pattern(r, &pat))
+    if (get_detail(r, &detail) || arg_known(r, known) || get_page(r, detail, &first, &count) ||
+        get_pattern(r, &pat))
         return;
     if (!d->have_snap || get_anchor(d, r, 0, anchor)) {
         if (!d->have_snap)
@@ -197,6 +221,7 @@ static void cmd_plan(struct daemon *d, struct request *r)
         return;
     }
     q->detail = detail;
+    q->first = first, q->count = count;
     q->token = p->token;
     plan_or_reuse(d, q);
 }

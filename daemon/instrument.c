@@ -32,6 +32,14 @@ static struct fesla_loader *load(const char *plugin_dir, char *err, size_t n)
     return l;
 }
 
+const char *device_message(const char *device, const char *message)
+{
+    size_t n = strlen(device);
+    while (!strncmp(message, device, n) && !strncmp(message + n, ": ", 2))
+        message += n + 2;
+    return message;
+}
+
 int instrument_check(const struct config *c, const char *plugin_dir, char *err, size_t n)
 {
     struct fesla_loader *l = load(plugin_dir, err, n);

@@ -47,4 +47,8 @@ void instrument_close(struct instrument *in);
  * not stop the others. The number that could not be made safe (0: all); err names the first. */
 int instrument_make_safe(const struct config *c, const char *plugin_dir, char *err, size_t n);
 
+/* A driver's message without its own "device: " prefix (drivers name themselves), so that
+ * "camera: %s" never reads "camera: camera: ...". */
+const char *device_message(const char *device, const char *message);
+
 #endif

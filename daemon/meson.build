@@ -34,6 +34,7 @@ feslad_core_src = files(
   'cmd_calibrate.c',
   'register.c',
   'delivery.c',
+  'datapath.c',
   'session.c',
   'protocol.c',
   'acquire.c',

@@ -18,7 +18,6 @@
 #define CACHE_SAMPLES 4000000 /* about 200 MB of waves at most */
 #define PATH_POINTS 4000
 #define DETAIL_PULSES 20000
-#define DETAIL_SAMPLES 400000 /* 20 s at 20 kHz */
 
 struct planner {
     pthread_t thread;
@@ -197,6 +196,36 @@ static void add_pulse(void *ctx, double t, const double p[3], double e)
         json_array_append_new(a, json_pack("[fff]", p[0], p[1], p[2]));
 }
 
+/* Samples [first, first + count) of the plan (commanded focus, sample frame, and the lines),
+ * with where the next page starts (null after the last): a reply stays bounded however long
+ * the plan. */
+static json_t *samples_page(const struct plan_request *r, const struct prepared *pp)
+{
+    size_t first = (size_t)r->first < pp->n ? (size_t)r->first : pp->n;
+    size_t end = pp->n - first > (size_t)r->count ? first + (size_t)r->count : pp->n;
+    json_t *cmd = json_array();
+    char *gate = malloc(end - first + 1), *shut = malloc(end - first + 1);
+    for (size_t i = first; gate && shut && i < end; i++) {
+        double p[3];
+        calibration_to_sample(&pp->cal, pp->anchor, pp->pos[i], p);
+        json_array_append_new(cmd, json_pack("[fff]", p[0], p[1], p[2]));
+        gate[i - first] = pp->lines[i] & FESLA_LINE_GATE ? '1' : '0';
+        shut[i - first] = pp->lines[i] & FESLA_LINE_SHUTTER ? '1' : '0';
+    }
+    json_t *page = NULL;
+    if (gate && shut) {
+        gate[end - first] = shut[end - first] = 0;
+        page = json_pack("{sfsIsIsIsosososs}", "rate_hz", pp->opt.rate_hz, "first", (json_int_t)first,
+                         "count", (json_int_t)(end - first), "total", (json_int_t)pp->n, "next",
+                         end < pp->n ? json_integer((json_int_t)end) : json_null(), "cmd", cmd,
+                         "gate", json_string(gate), "shutter", shut);
+    } else {
+        json_decref(cmd);
+    }
+    free(gate), free(shut);
+    return page ? page : json_null();
+}
+
 /* The path (predicted focus, sample frame) and the pulses the prediction delivers. */
 static json_t *detail_json(const struct plan_request *r, const struct prepared *pp)
 {
@@ -229,26 +258,8 @@ static json_t *detail_json(const struct plan_request *r, const struct prepared *
         delivery_free(&d);
     }
     json_t *out = json_pack("{soso}", "path", path, "pulse_positions", pulses);
-    if (r->detail == 2 && pp->n <= DETAIL_SAMPLES) { /* every sample: fesla-plan's csv */
-        json_t *cmd = json_array();
-        char *gate = malloc(pp->n + 1), *shut = malloc(pp->n + 1);
-        for (size_t i = 0; gate && shut && i < pp->n; i++) {
-            double p[3];
-            calibration_to_sample(&pp->cal, pp->anchor, pp->pos[i], p);
-            json_array_append_new(cmd, json_pack("[fff]", p[0], p[1], p[2]));
-            gate[i] = pp->lines[i] & FESLA_LINE_GATE ? '1' : '0';
-            shut[i] = pp->lines[i] & FESLA_LINE_SHUTTER ? '1' : '0';
-        }
-        if (gate && shut) {
-            gate[pp->n] = shut[pp->n] = 0;
-            json_object_set_new(out, "samples",
-                                json_pack("{sfsososs}", "rate_hz", pp->opt.rate_hz, "cmd", cmd,
-                                          "gate", json_string(gate), "shutter", shut));
-        } else {
-            json_decref(cmd);
-        }
-        free(gate), free(shut);
-    }
+    if (r->detail == 2) /* every sample, a page at a time: fesla-plan's csv */
+        json_object_set_new(out, "samples", samples_page(r, pp));
     return out;
 }
 

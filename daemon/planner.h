@@ -53,6 +53,7 @@ struct plan_request {
     void (*done)(struct daemon *d, struct plan_request *r);
     int kind;
     int detail;                      /* dry run: add the path and the predicted pulses */
+    int64_t first, count;            /* detail 2: the page of samples [first, first + count) */
     fesla_pattern *pattern;          /* owned by the request */
     fesla_plan_options opt;          /* anchor, from, rotation, rates, delays, budget */
     fesla_model model;

@@ -20,6 +20,7 @@
  * cuts is the operator's consent to them.
  */
 #include "feslad.h"
+#include "datapath.h"
 #include "session.h"
 
 #include "log.h"
@@ -105,6 +106,38 @@ static void proto_free(struct proto *p)
     json_decref(p->timeline);
     request_release(&p->origin);
     free(p);
+}
+
+/* Bounds that keep a protocol's reply and the control thread's work small: the steps a
+ * protocol expands to (repeats included), the timeline a reply lists (then one "truncated"
+ * entry saying how many more), and the step arguments a timeline entry echoes (larger ones
+ * are left out and their size given instead). */
+#define MAX_EXPANDED 1000000
+#define TIMELINE_MAX 1000
+#define TIMELINE_ARGS_MAX 512
+
+/* How many steps these expand to with their repeats, at most MAX_EXPANDED + 1. */
+static size_t expanded(const struct step *s, size_t n)
+{
+    size_t total = 0;
+    for (size_t i = 0; i < n && total <= MAX_EXPANDED; i++)
+        total += s[i].kind == K_REPEAT ? (size_t)s[i].count * expanded(s[i].sub, s[i].nsub) : 1;
+    return total > MAX_EXPANDED ? MAX_EXPANDED + 1 : total;
+}
+
+static json_t *timeline_entry(const struct step *s, double t)
+{
+    json_t *e = json_pack("{sfssss}", "t_s", t, "step", s->path, "kind", KIND[s->kind]);
+    if (s->kind == K_CUT || s->kind == K_WAIT)
+        json_object_set_new(e, "duration_s", json_real(s->est_s));
+    if (s->kind == K_ACQUIRE)
+        json_object_set_new(e, "acquires_s", json_real(s->est_s));
+    size_t len = json_dumpb(s->args, NULL, 0, JSON_COMPACT);
+    if (len <= TIMELINE_ARGS_MAX)
+        json_object_set(e, "args", s->args);
+    else
+        json_object_set_new(e, "args_bytes", json_integer((json_int_t)len));
+    return e;
 }
 
 /* ---- parsing ------------------------------------------------------------------------------------ */
@@ -326,7 +359,8 @@ static void validate_next(struct daemon *d)
     double t = 0, interval = 0.1;
     struct frame st[8] = {{P->steps, P->n, 0, 0, 1}};
     int depth = 1;
-    while (depth > 0 && json_array_size(P->timeline) < 10000) {
+    size_t walked = 0; /* every step is walked for the estimate (at most MAX_EXPANDED) */
+    while (depth > 0) {
         struct frame *f = &st[depth - 1];
         if (f->i >= f->n) {
             if (++f->rep < f->reps) {
@@ -345,15 +379,13 @@ static void validate_next(struct daemon *d)
             interval = json_number_value(json_object_get(s->args, "interval_s"));
         if (s->kind == K_WAIT && json_object_get(s->args, "frames"))
             s->est_s = json_integer_value(json_object_get(s->args, "frames")) * interval;
-        json_t *e = json_pack("{sfssss}", "t_s", t, "step", s->path, "kind", KIND[s->kind]);
-        if (s->kind == K_CUT || s->kind == K_WAIT)
-            json_object_set_new(e, "duration_s", json_real(s->est_s));
-        if (s->kind == K_ACQUIRE)
-            json_object_set_new(e, "acquires_s", json_real(s->est_s));
-        json_object_set(e, "args", s->args);
-        json_array_append_new(P->timeline, e);
+        if (walked++ < TIMELINE_MAX)
+            json_array_append_new(P->timeline, timeline_entry(s, t));
         t += s->kind == K_ACQUIRE ? 0 : s->est_s;
     }
+    if (walked > TIMELINE_MAX) /* said, not silently cut: the estimate still covers them all */
+        json_array_append_new(P->timeline, json_pack("{sfsssssI}", "t_s", t, "step", "", "kind", "truncated",
+                                                     "steps_left", (json_int_t)(walked - TIMELINE_MAX)));
     if (P->dry) {
         json_t *res = json_pack("{sssOsf}", "name", P->name, "timeline", P->timeline,
                                 "estimated_s", t);
@@ -549,21 +581,33 @@ static void run_next(struct daemon *d)
 
 /* ---- the commands and the hooks ---------------------------------------------------------------------- */
 
-/* A protocol file inside data_dir (a relative path); NULL after replying. */
+/* A protocol file inside data_dir; NULL after replying. It is read through datapath.c (no
+ * links, no FIFOs or devices: nothing outside data_dir, nothing that blocks), and a file that
+ * is not JSON is refused by where, never by quoting what it holds. */
 static json_t *load_file(struct daemon *d, const struct request *r, json_t *path)
 {
     const char *p = json_string_value(path);
-    char full[8192];
-    if (strstr(p, "..") || p[0] == '/') {
-        arg_bad(r, "path", path, "must be a relative path inside data_dir");
+    char why[600];
+    size_t cap = (size_t)d->cfg.daemon.max_request_bytes + 1;
+    char *text = malloc(cap);
+    ssize_t len = text ? datapath_read(d->cfg.daemon.data_dir, p, text, cap, why, sizeof why) : -2;
+    if (len == DATAPATH_SERVER || !text) {
+        reply_error(r, "storage_error", "path", "path: %s", text ? why : "out of memory");
+        free(text);
         return NULL;
     }
-    snprintf(full, sizeof full, "%s/%s", d->cfg.daemon.data_dir, p);
+    if (len < 0) {
+        free(text);
+        arg_bad(r, "path", path, why);
+        return NULL;
+    }
     json_error_t je;
-    json_t *loaded = json_load_file(full, JSON_REJECT_DUPLICATES, &je);
+    json_t *loaded = json_loadb(text, (size_t)len, JSON_REJECT_DUPLICATES, &je);
+    free(text);
     if (!loaded) {
         char m[300];
-        snprintf(m, sizeof m, "cannot read it as JSON: %s (line %d)", je.text, je.line);
+        snprintf(m, sizeof m, "not a JSON protocol: malformed at line %d, column %d", je.line,
+                 je.column);
         arg_bad(r, "path", path, m);
     }
     return loaded;
@@ -594,6 +638,13 @@ static struct proto *parse_protocol(struct daemon *d, const struct request *r, j
     int acquiring = 0;
     if (parse_steps(d, r, json_object_get(doc, "steps"), "steps", &p->steps, &p->n, 0) ||
         check_order(d, r, p->steps, p->n, &acquiring)) {
+        proto_free(p);
+        return NULL;
+    }
+    if (expanded(p->steps, p->n) > MAX_EXPANDED) {
+        char m[120];
+        snprintf(m, sizeof m, "its repeats expand to more than %d steps", MAX_EXPANDED);
+        arg_bad(r, "protocol.steps", json_object_get(doc, "steps"), m);
         proto_free(p);
         return NULL;
     }

@@ -17,7 +17,7 @@
 /* No reply is longer than this (as sent: compact JSON, ASCII): a larger result is replaced by a
  * reply_too_large error naming its size, and the commands that can return much (plan's
  * samples) page through it instead. */
-#define REPLY_MAX_BYTES (1024 * 1024)
+#define REPLY_MAX_BYTES (4 * 1024 * 1024)
 
 /* Where the reply to an internal request goes instead of a socket. */
 struct capture {

@@ -12,6 +12,7 @@
  */
 #include "session.h"
 
+#include "datapath.h"
 #include "feslad.h"
 #include "fesla-driver-util.h"
 #include "log.h"
@@ -46,89 +47,38 @@ static const struct subsystem session_subsystem;
 
 static struct session *state(struct daemon *d) { return subsystem_state(d, &session_subsystem); }
 
-static int mkdirs(const char *dir)
-{
-    char p[4096];
-    snprintf(p, sizeof p, "%s", dir);
-    for (char *c = p + 1; *c; c++)
-        if (*c == '/') {
-            *c = 0;
-            if (mkdir(p, 0775) && errno != EEXIST)
-                return -1;
-            *c = '/';
-        }
-    return mkdir(p, 0775) && errno != EEXIST ? -1 : 0;
-}
-
 static int has_suffix(const char *s, const char *suf)
 {
     size_t a = strlen(s), b = strlen(suf);
     return a >= b && !strcmp(s + a - b, suf);
 }
 
-/* The run file's absolute path, or -1 after replying. */
+/* The run file's absolute path (datapath.c: inside data_dir, no links, FIFOs or devices on the
+ * way, directories made only for a real run), or -1 after replying: a mistake in the path is
+ * invalid_argument naming it; only data_dir itself failing is the server's. */
 static int resolve_path(struct daemon *d, const struct request *r, const char *given,
                         const struct store_ops *ops, int overwrite, char *out, size_t n)
 {
     json_t *v = json_object_get(r->args, "path");
-    if (!*given || strlen(given) > 3000)
+    char name[3100], why[600];
+    if (strlen(given) > 3000)
         return arg_bad(r, "path", v, "must be a file name of 1 to 3000 characters");
-    for (const char *c = given; *c; c++)
-        if ((unsigned char)*c < 0x20)
-            return arg_bad(r, "path", v, "contains control characters");
-    char tmp[4096];
-    snprintf(tmp, sizeof tmp, "/%s/", given);
-    if (strstr(tmp, "/../") || strstr(tmp, "/./"))
-        return arg_bad(r, "path", v, "may not contain . or .. components");
-    const char *root = d->cfg.daemon.data_dir;
-    if (mkdirs(root)) {
-        reply_error(r, "device_error", "path", "data_dir %s: cannot create: %s", root, strerror(errno));
+    snprintf(name, sizeof name, "%s", given);
+    int ext = has_suffix(name, ops->extension) ||
+              (ops == &store_hdf5 && (has_suffix(name, ".hdf5") || has_suffix(name, ".hdf"))) ||
+              (ops == &store_tiff && has_suffix(name, ".ome.tiff"));
+    if (!ext && *name && name[strlen(name) - 1] != '/')
+        strncat(name, ops->extension, sizeof name - strlen(name) - 1);
+    int flags = (overwrite ? DATAPATH_EXISTING_OK : 0) | (r->dry ? 0 : DATAPATH_CREATE_DIRS) |
+                (d->cfg.daemon.allow_any_path ? DATAPATH_ANYWHERE : 0);
+    int rc = datapath_resolve(d->cfg.daemon.data_dir, name, flags, out, n, why, sizeof why);
+    if (rc == DATAPATH_BAD)
+        return arg_bad(r, "path", v, why);
+    if (rc) {
+        reply_error(r, "storage_error", "path", "path: %s", why);
         return -1;
     }
-    char rootreal[PATH_MAX];
-    if (!realpath(root, rootreal)) {
-        reply_error(r, "device_error", "path", "data_dir %s: %s", root, strerror(errno));
-        return -1;
-    }
-    char full[8192];
-    if (given[0] == '/')
-        snprintf(full, sizeof full, "%s", given);
-    else if (snprintf(full, sizeof full, "%s/%s", rootreal, given) >= (int)sizeof full)
-        return arg_bad(r, "path", v, "is too long");
-    int ext = has_suffix(full, ops->extension) ||
-              (ops == &store_hdf5 && (has_suffix(full, ".hdf5") || has_suffix(full, ".hdf"))) ||
-              (ops == &store_tiff && has_suffix(full, ".ome.tiff"));
-    if (!ext)
-        strncat(full, ops->extension, sizeof full - strlen(full) - 1);
-    /* the directory must exist (under data_dir we make it) and lie where it is allowed */
-    char dir[8192];
-    snprintf(dir, sizeof dir, "%s", full);
-    char *slash = strrchr(dir, '/');
-    *slash = 0;
-    size_t rl = strlen(rootreal);
-    int inside = !strncmp(dir, rootreal, rl) && (dir[rl] == 0 || dir[rl] == '/');
-    if (inside && mkdirs(dir[0] ? dir : "/")) {
-        reply_error(r, "device_error", "path", "path: cannot create %s: %s", dir, strerror(errno));
-        return -1;
-    }
-    char dirreal[PATH_MAX];
-    if (!realpath(dir[0] ? dir : "/", dirreal))
-        return arg_bad(r, "path", v, "its directory does not exist");
-    inside = !strncmp(dirreal, rootreal, rl) && (dirreal[rl] == 0 || dirreal[rl] == '/');
-    if (!inside && !d->cfg.daemon.allow_any_path) {
-        char p[300];
-        snprintf(p, sizeof p, "must lie inside data_dir %s ([daemon] allow_any_path to allow more)",
-                 rootreal);
-        return arg_bad(r, "path", v, p);
-    }
-    if (snprintf(out, n, "%s/%s", dirreal, slash + 1) >= (int)n)
-        return arg_bad(r, "path", v, "is too long");
-    struct stat st;
-    if (stat(out, &st) == 0) {
-        if (!overwrite)
-            return arg_bad(r, "path", v, "exists (pass overwrite: true to replace it)");
-        if (r->dry)
-            return 0;
+    if (overwrite && !r->dry && access(out, F_OK) == 0) {
         unlink(out);
         if (ops == &store_tiff) { /* and its sidecar */
             char side[4096];
