@@ -261,7 +261,15 @@ static void cmd_acquire_start(struct daemon *d, struct request *r)
     char err[640] = "";
     if (start_run(d, ss, &a, deflate, err, sizeof err)) {
         json_decref(res);
-        reply_error(r, strstr(err, "camera:") ? "invalid_argument" : "device_error", NULL,
+        /* "camera: binning: ..." is about the argument of that name, when there is one */
+        char field[32] = "";
+        if (!strncmp(err, "camera: ", 8)) {
+            size_t k = strcspn(err + 8, ": ");
+            for (int i = 0; start_spec[i].name && k < sizeof field; i++)
+                if (strlen(start_spec[i].name) == k && !strncmp(err + 8, start_spec[i].name, k))
+                    snprintf(field, sizeof field, "%s", start_spec[i].name);
+        }
+        reply_error(r, strstr(err, "camera:") ? "invalid_argument" : "device_error", field,
                     "acquire.start: %s", err);
         return;
     }

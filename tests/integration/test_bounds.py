@@ -44,6 +44,11 @@ def test_run_file_paths_stay_inside_data_dir():
                     e = d.error("acquire.start", "invalid_argument", path=path, frames=1)
                     assert e["field"] == "path", (path, e)
                 assert why in e["message"], (path, why, e)
+        # the camera's own refusal names the argument, once
+        e = d.error("acquire.start", "invalid_argument", path="b", frames=1, binning=3,
+                    roi=[0, 0, 300, 300])
+        assert e["field"] == "binning" and "camera: binning:" in e["message"], e
+        assert "camera: camera:" not in e["message"], e
         # nothing was made outside, or through the link
         assert os.listdir(outside) == [], os.listdir(outside)
         assert d.ok("status")["state"] == "idle"
