@@ -490,6 +490,7 @@ static void cuts_status(struct daemon *d, void *st, json_t *o)
         }
     }
     json_object_set_new(o, "last_cut", lc);
+    json_object_set_new(o, "plan_cache", plan_cache_json(&c->plans));
 }
 
 static int cuts_start(struct daemon *d, void **st, char *err, size_t n)

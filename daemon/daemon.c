@@ -12,6 +12,7 @@
 #include "log.h"
 
 #include <errno.h>
+#include <malloc.h>
 #include <stdio.h>
 #include <string.h>
 #include <zmq.h>
@@ -92,6 +93,10 @@ static void drain_log(struct daemon *d)
 int daemon_open(struct daemon *d, char *err, size_t n)
 {
     d->started_ns = fesla_now_ns();
+    /* waves and plans are large and short-lived: a fixed threshold keeps them in their own
+     * mappings, returned to the system when freed, instead of glibc raising it after the first
+     * free and leaving the heap at its high-water mark */
+    mallopt(M_MMAP_THRESHOLD, 256 * 1024);
     if (instrument_open(&d->in, &d->cfg, d->plugin_dir, err, n))
         return -1;
     calibration_init(&d->cal, &d->cfg.calibration, d->in.camera ? d->in.camera_info.pixel_um : 0,

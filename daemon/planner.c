@@ -15,7 +15,9 @@
 #include <zmq.h>
 
 #define CACHE 8
-#define CACHE_SAMPLES 4000000 /* about 200 MB of waves at most */
+/* What the cache may hold in all, the newest plan included (49 bytes a sample: setpoints,
+ * prediction, lines): about 50 MB. A plan larger than this on its own is kept alone. */
+#define CACHE_SAMPLES 1000000
 #define PATH_POINTS 4000
 #define DETAIL_PULSES 20000
 
@@ -126,11 +128,21 @@ void plan_cache_put(struct plan_cache *c, struct prepared *prep)
         if (!c->slot[i])
             continue;
         total += c->slot[i]->n;
-        if (i > 0 && total > CACHE_SAMPLES) {
+        if (i > 0 && total > CACHE_SAMPLES) { /* the oldest go first */
             prepared_unref(c->slot[i]);
             c->slot[i] = NULL;
         }
     }
+}
+
+json_t *plan_cache_json(const struct plan_cache *c)
+{
+    size_t plans = 0, samples = 0;
+    for (int i = 0; i < CACHE; i++)
+        if (c->slot[i])
+            plans++, samples += c->slot[i]->n;
+    return json_pack("{sIsIsIsI}", "plans", (json_int_t)plans, "samples", (json_int_t)samples,
+                     "max_plans", (json_int_t)CACHE, "max_samples", (json_int_t)CACHE_SAMPLES);
 }
 
 void plan_cache_free(struct plan_cache *c)

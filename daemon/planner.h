@@ -80,6 +80,8 @@ struct plan_cache {
 struct prepared *plan_cache_find(struct plan_cache *c, const char *key);
 void plan_cache_put(struct plan_cache *c, struct prepared *p);
 void plan_cache_free(struct plan_cache *c);
+/* What it holds against its bounds: {plans, samples, max_plans, max_samples} (for status). */
+json_t *plan_cache_json(const struct plan_cache *c);
 
 struct planner;
 

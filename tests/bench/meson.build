@@ -14,3 +14,6 @@ bench_latency = executable('latency', 'latency.c',
 bench_identify_excite = executable('identify-excite', 'identify-excite.c',
   include_directories: devtest_inc, dependencies: [loader_dep, patterns_dep, libm])
 bench_twin = executable('twin', 'twin.c', dependencies: twin_dep)
+# 50 clients and 10 slow subscribers: status latency beside libzmq's echo floor, RSS over time
+bench_load = executable('load', 'load.c',
+  dependencies: [dependency('libzmq'), jansson, dependency('threads')])

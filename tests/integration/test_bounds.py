@@ -125,6 +125,20 @@ def test_plan_samples_come_a_page_at_a_time():
         assert e["field"] == "count", e
 
 
+def test_the_plan_cache_is_bounded():
+    with Daemon() as d:
+        p = pattern("arc_front_Tm")
+        for i in range(12):  # distinct plans, each cached for the cut that may follow
+            p["radius"] = 4 + 0.25 * i
+            p["tolerance_um"] = 0.2 + 0.01 * i
+            d.ok("plan", pattern=p, timeout=120)
+            pc = d.ok("status")["plan_cache"]
+            assert 1 <= pc["plans"] <= pc["max_plans"], pc
+            assert pc["samples"] <= pc["max_samples"] or pc["plans"] == 1, pc
+        assert pc["plans"] == pc["max_plans"] or pc["samples"] > pc["max_samples"] / 2, pc
+
+
 if __name__ == "__main__":
     run_tests([test_run_file_paths_stay_inside_data_dir, test_protocol_files_are_read_only_from_data_dir,
-               test_a_protocol_reply_stays_bounded, test_plan_samples_come_a_page_at_a_time])
+               test_a_protocol_reply_stays_bounded, test_plan_samples_come_a_page_at_a_time,
+               test_the_plan_cache_is_bounded])
