@@ -1,7 +1,8 @@
 # tests/fuzz: libFuzzer targets (clang's -fsanitize=fuzzer), built only with -Dfuzz=true
 # (scripts/test's build-fuzz, with ASan and UBSan). Each test replays the target's seed corpus
 # (corpus/TARGET/, in the repository) and then fuzzes it for a few seconds from there; new
-# inputs go to a temporary directory, never into the repository. `scripts/fuzz TARGET SECONDS`
+# inputs go to a temporary directory, never into the repository; the seed is fixed, so CI explores
+# the same inputs each time (threads aside). `scripts/fuzz TARGET SECONDS`
 # runs one target for longer. What each target checks besides the sanitizers is in its file.
 fuzz_link = ['-fsanitize=fuzzer']
 fuzz_env = environment()
@@ -29,6 +30,6 @@ fuzz_targets = {
 fuzz_seconds = get_option('fuzz_seconds')
 foreach name, exe : fuzz_targets
   test(name, fuzz_runner,
-    args: [exe, meson.current_source_dir() / 'corpus' / name, fuzz_seconds.to_string()],
+    args: [exe, meson.current_source_dir() / 'corpus' / name, fuzz_seconds.to_string(), '-seed=1'],
     suite: 'fuzz', env: fuzz_env, depends: sim_module, timeout: 600, is_parallel: false)
 endforeach
