@@ -4,6 +4,7 @@
 #include "fesla-driver-util.h"
 
 #include <ctype.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -371,7 +372,7 @@ int gcs_values(const char *reply, const char *keys, double *out, int n)
             if ((size_t)(eq - ks) == strlen(k) && !strncmp(ks, k, (size_t)(eq - ks))) {
                 char *end;
                 out[i] = strtod(eq + 1, &end);
-                if (end == eq + 1)
+                if (end == eq + 1 || !isfinite(out[i])) /* "nan" and "inf" are not readings */
                     return -1;
                 found = 1;
                 break;

@@ -358,7 +358,7 @@ static int fetch_records(struct pi_stage *st, struct fesla_derr *e)
     if (rc)
         return rc;
     double have;
-    if (gcs_values(r, "1", &have, 1))
+    if (gcs_values(r, "1", &have, 1) || !(have >= 0 && have <= 1e9)) /* not a count: no cast */
         return gcs_bad_reply(&st->c->g, e, "DRL?", r);
     size_t want = (size_t)have, cap = st->n / (size_t)st->rtr + 2;
     if (want > cap)
@@ -383,7 +383,7 @@ static int fetch_records(struct pi_stage *st, struct fesla_derr *e)
                 int ok = 1;
                 for (int k = 0; k < 3 && ok; k++) {
                     v[k] = strtod(p, &end);
-                    ok = end != p;
+                    ok = end != p && isfinite(v[k]); /* a NaN position is no position */
                     p = end;
                 }
                 if (ok) {
@@ -540,7 +540,8 @@ static int startup(struct pi_stage *st, struct fesla_derr *e)
     st->wave_max = 262144;
     if (!rc && strstr(r, "WMS?")) {
         double wm;
-        if (!(rc = gcs_query(g, r, sizeof r, e, "WMS? 1")) && !gcs_values(r, "1", &wm, 1) && wm >= 2)
+        if (!(rc = gcs_query(g, r, sizeof r, e, "WMS? 1")) && !gcs_values(r, "1", &wm, 1) && wm >= 2 &&
+            wm <= 1e9)
             st->wave_max = (size_t)wm;
     }
     return rc;

@@ -1,9 +1,11 @@
 /* fuzz-gcs — libFuzzer target: the PI GCS 2.0 reply parser (drivers/pi-gcs/gcs.c) and the
  * stage's readings of replies (drivers/pi-gcs/stage.c), on a controller that says anything.
  *
- * The input is everything the controller sends, in reads of a size its first byte picks; when
- * it runs out the link is lost (or fails, by the first byte's top bit), so that no input waits
- * for a timeout. Each input opens a stage through stage_create (*IDN?, SAI?, HLP?, SVO, FRF?,
+ * The input's first byte picks the size of each read and what silence is (the link lost, or
+ * failing, by its top bit); the rest is the controller's answers, one per write the driver
+ * makes, separated by NUL bytes (an empty one: no answer). An answer is heard only after its
+ * write, as on the wire; one that runs out is silence at once, so no input waits for a
+ * timeout, and the drain before a transaction sees only late bytes of the answer before. Each input opens a stage through stage_create (*IDN?, SAI?, HLP?, SVO, FRF?,
  * TMN?, TMX?, WMS?), then reads its status, its trace (DRL?, DRR?), the byte queries and
  * clears a fault. stage.c and gcs.c are compiled into this file so that their static parsers
  * are reached exactly as the module runs them; the controller connection (module.c) is
@@ -15,27 +17,35 @@
 #include <stdint.h>
 
 static struct {
-    const uint8_t *p;
-    size_t n, chunk;
+    const uint8_t *p, *end; /* the answers not yet unlocked */
+    const uint8_t *seg;     /* the current answer's unread bytes, up to seg_end */
+    const uint8_t *seg_end;
+    size_t chunk;
     int fail_code;
 } in;
 
+/* A write unlocks the next answer. */
 static int fz_write(struct gcs_link *l, const void *buf, size_t n, int timeout_ms, struct fesla_derr *e)
 {
     (void)l, (void)buf, (void)n, (void)timeout_ms, (void)e;
+    const uint8_t *nul = memchr(in.p, 0, (size_t)(in.end - in.p));
+    in.seg = in.p;
+    in.seg_end = nul ? nul : in.end;
+    in.p = nul ? nul + 1 : in.end;
     return FESLA_OK;
 }
 
 static int fz_read(struct gcs_link *l, void *buf, size_t max, int timeout_ms, struct fesla_derr *e)
 {
-    (void)l, (void)timeout_ms;
-    if (!in.n)
-        return fesla_fail(e, in.fail_code, "fuzz: the input ran out"), -1;
-    size_t k = in.n < max ? in.n : max;
+    (void)l;
+    size_t left = (size_t)(in.seg_end - in.seg);
+    if (!left) /* the drain (1 ms) hears nothing; a reply's wait is silence */
+        return timeout_ms <= 1 ? 0 : (fesla_fail(e, in.fail_code, "fuzz: no more answer"), -1);
+    size_t k = left < max ? left : max;
     if (k > in.chunk)
         k = in.chunk;
-    memcpy(buf, in.p, k);
-    in.p += k, in.n -= k;
+    memcpy(buf, in.seg, k);
+    in.seg += k;
     return (int)k;
 }
 
@@ -52,7 +62,7 @@ struct pi_ctl *pi_ctl_get(const struct pi_link_opts *o, const char *name, struct
     (void)o, (void)e;
     memset(&ctl, 0, sizeof ctl);
     snprintf(ctl.name, sizeof ctl.name, "%s", name);
-    gcs_init(&ctl.g, &fz_link, name, 5);
+    gcs_init(&ctl.g, &fz_link, name, 1000); /* never waited for: silence fails at once */
     ctl.refs = 1;
     return &ctl;
 }
@@ -95,7 +105,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     in.chunk = 1 + data[0] % 97;
     in.fail_code = data[0] & 0x80 ? FESLA_E_LOST : FESLA_E_IO;
-    in.p = data + 1, in.n = size - 1;
+    in.p = data + 1, in.end = data + size;
+    in.seg = in.seg_end = in.p;
     struct fesla_option o[] = {{"axes", "1 2 3"}, {"host", "fuzz"}};
     struct fesla_options opts = {2, o};
     void *dev = NULL;
@@ -103,6 +114,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     if (stage_create(NULL, "stage", &opts, &dev, &e) == FESLA_OK) {
         exercise(dev);
         stage_destroy(dev);
+    } else if (getenv("FUZZ_VERBOSE")) { /* why a seed stops where it does */
+        fprintf(stderr, "stage_create: %s\n", e.message);
     }
     return 0;
 }
