@@ -242,8 +242,16 @@ static int load_config(struct daemon *d, const struct options *o)
         fprintf(stderr, "feslad: %s\n", err);
         return 2;
     }
-    const char *over[][2] = {{"command", o->command}, {"events", o->events}, {"data_dir", o->data},
-                             {"plugin_dir", o->plugins}};
+    /* a directory named on the command line may be relative to where feslad was started */
+    char dirs[2][4096], cwd[2048];
+    const char *given[2] = {o->data, o->plugins};
+    for (int i = 0; i < 2; i++)
+        if (given[i] && given[i][0] && given[i][0] != '/' && getcwd(cwd, sizeof cwd)) {
+            snprintf(dirs[i], sizeof dirs[i], "%s/%s", cwd, given[i]);
+            given[i] = dirs[i];
+        }
+    const char *over[][2] = {{"command", o->command}, {"events", o->events}, {"data_dir", given[0]},
+                             {"plugin_dir", given[1]}};
     for (int i = 0; i < 4; i++)
         if (over[i][1] && config_set(&d->cfg, "daemon", over[i][0], over[i][1], err, sizeof err)) {
             fprintf(stderr, "feslad: --%s: %s\n", over[i][0], err);
