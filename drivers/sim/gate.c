@@ -20,6 +20,7 @@ struct gate_opts {
     int64_t division;
     double delay_s;
     int external;
+    char pulse_log[FESLA_OPT_STRLEN];
 };
 
 static const struct fesla_option_spec gate_spec[] = {
@@ -27,6 +28,9 @@ static const struct fesla_option_spec gate_spec[] = {
     FESLA_PICKER_OPTIONS(struct gate_opts),
     {"external", FESLA_OPT_BOOL, offsetof(struct gate_opts, external), "true", 0, 0, NULL,
      "enable from the stage's gate trigger line (and not only by calls)"},
+    {"pulse_log", FESLA_OPT_STRING, offsetof(struct gate_opts, pulse_log), "", 0, 0, NULL,
+     "append every pulse the picker passes (and the world's faults, waves and safe() calls) to "
+     "this file, for tests that judge the beam from the picker itself (empty: none)"},
     {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
 };
 
@@ -44,6 +48,8 @@ static void gate_safe(struct fesla_gate *g)
     struct sim_gate *gt = GT(g);
     struct sim_world *w = gt->d.w;
     int64_t called = fesla_now_ns();
+    if (!sim_safe_reaches(&gt->d))
+        return; /* a lost picker keeps following the line: the stage and the shutter must act */
     pthread_mutex_lock(&w->mu);
     w->gate_external = false; /* the line no longer reaches the picker */
     switch_push(&w->gate, world_stamp(w, called), 0);
@@ -68,7 +74,7 @@ static void gate_destroy(struct fesla_gate *g)
 static int gate_enable(struct fesla_gate *g, int on, struct fesla_derr *err)
 {
     struct sim_gate *gt = GT(g);
-    int rc = on ? sim_check(&gt->d, err) : FESLA_OK;
+    int rc = on || sim_unreachable(&gt->d) ? sim_check(&gt->d, err) : FESLA_OK;
     if (rc)
         return rc;
     struct sim_world *w = gt->d.w;
@@ -173,6 +179,13 @@ static int gate_create(const struct fesla_host *host, const char *name,
     w->rep_hz = rep;
     w->gate.on_delay_s = w->gate.off_delay_s = o.delay_s;
     w->gate.n = 0;
+    if (o.pulse_log[0] && (rc = world_open_log(w, o.pulse_log, err))) {
+        w->has_gate = false;
+        pthread_mutex_unlock(&w->mu);
+        sim_dev_fini(&gt->d);
+        free(gt);
+        return rc;
+    }
     w->gate_external = o.external;
     gt->line = o.external;
     gt->enabled = o.external;

@@ -55,6 +55,8 @@ static void shutter_safe(struct fesla_shutter *s)
     struct sim_shutter *sh = SH(s);
     struct sim_world *w = sh->d.w;
     int64_t called = fesla_now_ns();
+    if (!sim_safe_reaches(&sh->d))
+        return; /* a lost shutter stays as it is (until its own lease runs out) */
     pthread_mutex_lock(&w->mu);
     w->shutter_external = false;
     if (switch_on_at(&w->shutter, INT64_MAX) || sh->commanded)

@@ -21,13 +21,59 @@ void sim_dev_fini(struct sim_dev *d)
     d->w = NULL;
 }
 
+const char *const sim_fault_from_choices[] = {"create", "wave", NULL};
+
+/* Which injected fault applies now: 0 none, FESLA_E_LOST or FESLA_E_TIMEOUT; *onset when it
+ * began (CLOCK_MONOTONIC). */
+static int fault_now(struct sim_dev *d, int64_t *onset)
+{
+    int64_t base = d->c.fault_from ? __atomic_load_n(&d->w->first_wave_ns, __ATOMIC_ACQUIRE)
+                                   : d->created_ns;
+    if (!base)
+        return 0; /* counting from a wave that has not started */
+    int64_t now = fesla_now_ns();
+    int64_t lost = d->c.fault_lost_after_s > 0 ? base + (int64_t)(d->c.fault_lost_after_s * 1e9) : INT64_MAX;
+    int64_t silent = d->c.fault_timeout_after_s > 0 ? base + (int64_t)(d->c.fault_timeout_after_s * 1e9) : INT64_MAX;
+    int code = 0;
+    *onset = INT64_MAX;
+    if (lost <= now)
+        code = FESLA_E_LOST, *onset = lost;
+    if (silent <= now && silent < *onset)
+        code = FESLA_E_TIMEOUT, *onset = silent;
+    if (code && !d->fault_logged) {
+        d->fault_logged = 1;
+        pthread_mutex_lock(&d->w->mu);
+        world_log(d->w, "F %s %s %lld\n", d->name, code == FESLA_E_LOST ? "lost" : "timeout",
+                  (long long)*onset);
+        pthread_mutex_unlock(&d->w->mu);
+    }
+    return code;
+}
+
+int sim_unreachable(struct sim_dev *d)
+{
+    int64_t onset;
+    return fault_now(d, &onset) != 0;
+}
+
+int sim_safe_reaches(struct sim_dev *d)
+{
+    int reaches = !sim_unreachable(d);
+    int64_t t = fesla_now_ns();
+    pthread_mutex_lock(&d->w->mu);
+    world_log(d->w, "S %s %lld %d\n", d->name, (long long)t, reaches);
+    pthread_mutex_unlock(&d->w->mu);
+    return reaches;
+}
+
 int sim_check(struct sim_dev *d, struct fesla_derr *err)
 {
-    double age = (fesla_now_ns() - d->created_ns) * 1e-9;
-    if (d->c.fault_lost_after_s > 0 && age >= d->c.fault_lost_after_s)
+    int64_t onset;
+    int code = fault_now(d, &onset);
+    if (code == FESLA_E_LOST)
         return fesla_fail(err, FESLA_E_LOST, "%s: device lost (fault_lost_after_s = %g)", d->name,
                           d->c.fault_lost_after_s);
-    if (d->c.fault_timeout_after_s > 0 && age >= d->c.fault_timeout_after_s) {
+    if (code == FESLA_E_TIMEOUT) {
         struct timespec ts = {d->c.timeout_ms / 1000, (d->c.timeout_ms % 1000) * 1000000};
         nanosleep(&ts, NULL); /* nobody answers: the caller waits out its timeout */
         return fesla_fail(err, FESLA_E_TIMEOUT, "%s: no answer within %lld ms (fault_timeout_after_s = %g)",

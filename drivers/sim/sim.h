@@ -13,6 +13,7 @@ struct sim_common_opts {
     double fault_lost_after_s;    /* the device disappears: every call fails FESLA_E_LOST */
     double fault_timeout_after_s; /* the device stops answering: calls wait, then TIMEOUT */
     int64_t timeout_ms;
+    int fault_from;               /* 0: from the device's creation, 1: from the world's first wave */
 };
 
 #define SIM_COMMON_OPTIONS(type)                                                                 \
@@ -23,17 +24,30 @@ struct sim_common_opts {
     {"fault_timeout_after_s", FESLA_OPT_DOUBLE, offsetof(type, c.fault_timeout_after_s), "0", 0, \
      1e6, NULL, "fault: the device stops answering this long after creation (0: never)"},     \
     {"timeout_ms", FESLA_OPT_INT, offsetof(type, c.timeout_ms), "200", 1, 60000, NULL,         \
-     "how long a call waits for an answer"}
+     "how long a call waits for an answer"},                                                   \
+    {"fault_from", FESLA_OPT_ENUM, offsetof(type, c.fault_from), "create", 0, 0,               \
+     sim_fault_from_choices,                                                                   \
+     "fault_*_after_s count from the device's creation or from the start of its world's "     \
+     "first wave (a fault at a chosen moment of a cut)"}
+
+extern const char *const sim_fault_from_choices[];
 
 struct sim_dev {
     char name[64];
     struct sim_world *w;
     int64_t created_ns;
     struct sim_common_opts c;
+    int fault_logged;             /* the fault's onset is in the pulse log */
 };
 
-/* FESLA_OK, or the injected fault that applies now. */
+/* FESLA_OK, or the injected fault that applies now (a silent device makes the caller wait
+ * timeout_ms first). */
 int sim_check(struct sim_dev *d, struct fesla_derr *err);
+/* The device is lost or silent now: its safe() no longer reaches it (the other barriers must
+ * close the beam), and what it says is not heard. */
+int sim_unreachable(struct sim_dev *d);
+/* safe() called on a device: logged (with whether it reached the device); 1 if it did. */
+int sim_safe_reaches(struct sim_dev *d);
 int sim_dev_init(struct sim_dev *d, const char *name, const struct sim_common_opts *c,
                  struct fesla_derr *err);
 void sim_dev_fini(struct sim_dev *d);

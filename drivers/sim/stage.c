@@ -89,6 +89,8 @@ static void stage_safe(struct fesla_stage *s)
 {
     struct sim_world *w = ST(s)->d.w;
     int64_t called = fesla_now_ns();
+    if (!sim_safe_reaches(&ST(s)->d))
+        return; /* a lost controller runs its wave (and drives its lines) to the end */
     pthread_mutex_lock(&w->mu);
     stop_here(w, WAVE_ABORTED, called);
     pthread_mutex_unlock(&w->mu);

@@ -16,6 +16,7 @@
 
 #include <errno.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -91,8 +92,32 @@ void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3])
         out[k] = w->hist[n % SIM_HISTORY][k];
 }
 
+void world_log(struct sim_world *w, const char *fmt, ...)
+{
+    if (!w->log)
+        return;
+    va_list ap;
+    va_start(ap, fmt);
+    vfprintf(w->log, fmt, ap);
+    va_end(ap);
+    w->log_dirty = true;
+}
+
+int world_open_log(struct sim_world *w, const char *path, struct fesla_derr *err)
+{
+    FILE *f = fopen(path, "a");
+    if (!f)
+        return fesla_fail(err, FESLA_E_INVALID, "pulse_log: cannot open it: %s (got %s)",
+                          strerror(errno), path);
+    if (w->log)
+        fclose(w->log);
+    w->log = f;
+    return FESLA_OK;
+}
+
 static void log_pulse(struct sim_world *w, int64_t t, const double pos[3], int delivered)
 {
+    world_log(w, "P %lld %d %.4f %.4f %.4f\n", (long long)t, delivered, pos[0], pos[1], pos[2]);
     if (w->plog_count == w->plog_cap) {
         w->plog_head = (w->plog_head + 1) % w->plog_cap;
         w->plog_count--;
@@ -178,6 +203,9 @@ static void tick(struct sim_world *w)
     if (w->wstate == WAVE_ARMED && n >= w->wstart_tick) {
         w->wstate = WAVE_RUNNING;
         w->ntrace = 0;
+        if (!w->first_wave_ns)
+            __atomic_store_n(&w->first_wave_ns, tn, __ATOMIC_RELEASE);
+        world_log(w, "W %lld\n", (long long)tn);
         sim_phys_gain(&w->phys, w->setpoint, 1); /* the stage's gain acts about where it starts */
         if (w->sync_to_wave) { /* the picker's divider is synchronised to the wave start */
             w->grid_anchor_ns = tn;
@@ -233,8 +261,10 @@ static void tick(struct sim_world *w)
             s->lines = lines;
         }
         if (w->fault_following_at_s > 0 && w->disturbance[0] == 0 &&
-            i * w->dt_ns * 1e-9 >= w->fault_following_at_s)
+            i * w->dt_ns * 1e-9 >= w->fault_following_at_s) {
             w->disturbance[0] = w->fault_following_um; /* the injected push */
+            world_log(w, "F stage following %lld\n", (long long)tn);
+        }
         for (int k = 0; k < 3; k++) {
             double fe = w->setpoint[k] - meas[k];
             if (fabs(fe) > w->following_limit_um) {
@@ -268,6 +298,10 @@ static void *physics(void *arg)
         while (w->t0_ns + (w->tick + 1) * w->dt_ns <= now)
             tick(w);
         pthread_cond_broadcast(&w->cv);
+        if (w->log_dirty) {
+            fflush(w->log);
+            w->log_dirty = false;
+        }
         pthread_mutex_unlock(&w->mu);
         next += batch;
         if (next < now - 100 * batch) /* fell far behind (suspended): do not spin */
@@ -374,6 +408,8 @@ void world_release(struct sim_world *w)
     w->stop = true;
     pthread_mutex_unlock(&w->mu);
     pthread_join(w->thread, NULL);
+    if (w->log)
+        fclose(w->log);
     pthread_mutex_destroy(&w->mu);
     pthread_cond_destroy(&w->cv);
     free(w->wpos), free(w->wlines), free(w->trace), free(w->plog), free(w->abl), free(w->hist);

@@ -20,6 +20,7 @@
 
 #include <pthread.h>
 #include <stdbool.h>
+#include <stdio.h>
 #include <stdint.h>
 
 #define SIM_EVENTS 64
@@ -110,6 +111,15 @@ struct sim_world {
 
     /* true position per tick, for the camera's mid-exposure lookup */
     double (*hist)[3];
+
+    /* faults counted from the first wave (fault_from = wave); 0 until one starts */
+    int64_t first_wave_ns;
+    /* the picker's own log for tests (the gate's pulse_log option), on CLOCK_MONOTONIC:
+     * "P t_ns delivered x y z" for every pulse the picker passed, "W t_ns" when a wave
+     * starts, "F device cause onset_ns" when an injected fault begins, "S device t_ns reached"
+     * when a device's safe() is called */
+    FILE *log;
+    bool log_dirty;
 };
 
 struct sim_world *world_acquire(const char *name, struct fesla_derr *err);
@@ -123,6 +133,10 @@ int64_t world_stamp(struct sim_world *w, int64_t called_ns);
 /* True stage position at time t (from the history ring), caller holds w->mu. */
 void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3]);
 double sim_gauss(uint64_t *s);
+/* A line in the world's log, if it has one; caller holds w->mu. */
+void world_log(struct sim_world *w, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* Start the log at path (appending); caller holds w->mu. */
+int world_open_log(struct sim_world *w, const char *path, struct fesla_derr *err);
 uint64_t sim_rand(uint64_t *s);
 
 #endif
