@@ -22,6 +22,26 @@ static json_t *devices_json(const struct daemon *d)
                      d->in.driver[2], "camera", d->in.camera ? d->in.driver[3] : "");
 }
 
+/* Every device as the motion thread last read it, the picker included. */
+static json_t *health_json(const struct daemon *d)
+{
+    const struct motion_snapshot *s = &d->snap;
+    int have = d->have_snap;
+    json_t *o = json_pack("{s{sssbss}s{sssbsb}s{sssbsbsbsIsIsf}}",
+        "stage", "driver", d->in.driver[0], "ok", have && s->stage_ok, "fault_latched",
+        fesla_status_name(have && s->stage_ok ? s->stage.fault : 0),
+        "shutter", "driver", d->in.driver[1], "ok", have && s->shutter_ok, "commanded_open",
+        have && s->shutter_ok && s->shutter.commanded_open,
+        "picker", "driver", d->in.driver[2], "ok", have && s->gate_ok, "enabled",
+        have && s->gate_ok && s->gate.enabled, "line_gated", d->in.gate_info.external,
+        "passed", (json_int_t)(have && s->gate_ok ? s->gate.passed : 0), "delivered",
+        (json_int_t)(have && s->gate_ok ? s->gate.delivered : 0), "rep_rate_hz",
+        d->in.gate_info.rep_rate_hz);
+    if (o && d->in.camera)
+        json_object_set_new(o, "camera", json_pack("{ss}", "driver", d->in.driver[3]));
+    return o ? o : json_object();
+}
+
 static void cmd_hello(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
@@ -63,6 +83,7 @@ static void cmd_status(struct daemon *d, struct request *r)
                                                  d->sup.fault_msg, "t",
                                                  d->sup.fault_t_unix_ns * 1e-9)
                                      : json_null());
+    json_object_set_new(o, "health", health_json(d));
     subsystems_status(d, o);
     reply_ok(r, o);
 }

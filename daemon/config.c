@@ -88,6 +88,9 @@ static const struct fesla_option_spec safety_spec[] = {
      "a cut starts only with the stage this close to its setpoint"},
     {"settle_timeout_ms", FESLA_OPT_DOUBLE, S(settle_timeout_ms), "300", 0, 10000, NULL,
      "how long a cut waits for the stage to settle"},
+    {"device_timeout_ms", FESLA_OPT_INT, S(device_timeout_ms), "15", 2, 20, NULL,
+     "during a cut, a device (or the executor) silent this long is a fault: the beam is "
+     "closed by every other path at once"},
     {NULL, 0, 0, NULL, 0, 0, NULL, NULL},
 };
 #undef S

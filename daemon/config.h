@@ -51,6 +51,7 @@ struct safety_cfg {
     double max_deviation_um;                   /* actual vs predicted, gate on or off */
     int64_t shutter_lease_ms;
     double settle_um, settle_timeout_ms;
+    int64_t device_timeout_ms;                 /* during a cut (watchdog.c) */
 };
 
 struct planner_cfg {

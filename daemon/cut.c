@@ -47,9 +47,16 @@ struct run {
     int counts;                  /* the picker counts its pulses */
     struct fesla_gate_status g0; /* its counters before the cut */
     int64_t lease_ns, t_open, t_renew;
-    int shutter_checked;
     int tripped;
+    int gate_failed;             /* the picker itself failed: its safe() may not have reached it */
 };
+
+/* A driver's message without its device's name in front, when we put it there ourselves. */
+static const char *bare(const char *dev, const char *m)
+{
+    size_t n = strlen(dev);
+    return !strncmp(m, dev, n) && m[n] == ':' && m[n + 1] == ' ' ? m + n + 2 : m;
+}
 
 /* Stop the beam by every path and say why; with code (an enum fesla_status) it is a fault. */
 static void trip(struct run *r, int status, int code, const char *fmt, ...)
@@ -63,8 +70,12 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
     if (r->t_start) {
         long long when = atomic_load(&r->j->abort_ns); /* the control thread may have been first */
         double t = ((when ? when : fesla_now_ns()) - r->t_start) * 1e-9;
-        if (r->dl.r.stop_at_s > t) /* nothing passes the picker after this */
+        if (!r->gate_failed && r->dl.r.stop_at_s > t) /* nothing passes the picker after this */
             r->dl.r.stop_at_s = t;
+        /* a failed picker is not trusted to have closed: the record follows the gate line, which
+         * the stage drops when it stops, and the shutter told to close now */
+        if (r->gate_failed && !r->line && r->dl.r.shutter_close_at_s > t)
+            r->dl.r.shutter_close_at_s = t;
     }
     r->tripped = 1;
     r->j->status = status;
@@ -76,6 +87,29 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
         motion_fault(r->c, code, "cut %u: %s", r->j->cut_id, r->j->reason);
         r->j->fault = 1;
     }
+}
+
+/* The watchdog (watchdog.h) already closed the beam because a device, or this thread, was
+ * silent too long: end the cut as failed, with the fault. 1 when it had. */
+static int silent(struct run *r)
+{
+    int dev;
+    struct watchdog *wd = &r->c->m->wd;
+    if (r->tripped || !watchdog_tripped(wd, &dev))
+        return r->tripped;
+    r->gate_failed = dev == WATCH_GATE;
+    trip(r, CUT_FAILED, FESLA_E_TIMEOUT,
+         "%s: timeout: no answer within %d ms during the cut ([safety] device_timeout_ms)",
+         watchdog_device_name(dev), wd->timeout_ms);
+    return 1;
+}
+
+/* A device call the watchdog times. */
+#define WATCHED(r, dev, call) (watchdog_call(&(r)->c->m->wd, (dev)), watched_end((r), (call)))
+static int watched_end(struct run *r, int rc)
+{
+    watchdog_alive(&r->c->m->wd);
+    return rc;
 }
 
 /* ---- watching the wave ------------------------------------------------------------------------ */
@@ -119,11 +153,13 @@ static int monitor(struct run *r, int check)
     struct fesla_stage *st = r->in->stage;
     size_t got = 0;
     struct fesla_derr e = {0, ""};
-    int rc = st->ops->read_trace(st, r->ntr, r->tr + r->ntr, r->P->n - r->ntr, &got, &e);
+    int rc = WATCHED(r, WATCH_STAGE, st->ops->read_trace(st, r->ntr, r->tr + r->ntr, r->P->n - r->ntr, &got, &e));
+    if (check && silent(r))
+        return 1;
     if (rc && !check)
         return 1;
     if (rc) {
-        trip(r, CUT_FAILED, rc, "stage: reading the data recorder: %s", e.message);
+        trip(r, CUT_FAILED, rc, "stage: reading the data recorder: %s", bare("stage", e.message));
         return 1;
     }
     if (!got)
@@ -183,7 +219,7 @@ static int phase_settle(struct run *r)
                  "the stage did not settle at the start: %.3g um away after %g ms", off,
                  sf->settle_timeout_ms);
     else if (rc)
-        trip(r, CUT_FAILED, rc, "stage: %s", e.message);
+        trip(r, CUT_FAILED, rc, "stage: %s", bare("stage", e.message));
     return rc ? -1 : 0;
 }
 
@@ -194,7 +230,7 @@ static int phase_load(struct run *r)
     int rc = r->in->stage->ops->load(r->in->stage, &w, &e);
     if (rc)
         trip(r, CUT_FAILED, motion_is_device_fault(rc) ? rc : 0, "stage: loading the wave: %s",
-             e.message);
+             bare("stage", e.message));
     return rc ? -1 : 0;
 }
 
@@ -241,12 +277,17 @@ static int phase_open_beam(struct run *r)
     r->lease_ns = sf->shutter_lease_ms * 1000000LL;
     int rc = in->shutter->ops->open(in->shutter, (int)sf->shutter_lease_ms, &e);
     if (rc) {
-        trip(r, CUT_FAILED, rc, "shutter: %s", e.message);
+        trip(r, CUT_FAILED, rc, "shutter: %s", bare("shutter", e.message));
         return -1;
     }
     r->t_open = r->t_renew = fesla_now_ns();
-    if ((rc = in->gate->ops->enable(in->gate, 1, &e))) {
-        trip(r, CUT_FAILED, rc, "gate: %s", e.message);
+    /* from here the beam may come on: every device and this thread are watched */
+    watchdog_arm(&r->c->m->wd, r->j->cut_id, &r->j->abort_ns);
+    if ((rc = WATCHED(r, WATCH_GATE, in->gate->ops->enable(in->gate, 1, &e))) || silent(r)) {
+        if (r->tripped)
+            return -1;
+        r->gate_failed = 1;
+        trip(r, CUT_FAILED, rc, "gate: %s", bare("gate", e.message));
         return -1;
     }
     return 0;
@@ -269,9 +310,11 @@ static int phase_start(struct run *r)
         return -1;
     }
     trail_depart(&r->in->trail, fesla_now_ns()); /* from now on the stage may move */
-    int rc = r->in->stage->ops->start(r->in->stage, start_at, &t0, &e);
+    int rc = WATCHED(r, WATCH_STAGE, r->in->stage->ops->start(r->in->stage, start_at, &t0, &e));
+    if (!rc && silent(r))
+        return -1;
     if (rc) {
-        trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", e.message);
+        trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", bare("stage", e.message));
         return -1;
     }
     r->t_start = t0;
@@ -285,35 +328,72 @@ static int phase_start(struct run *r)
     return 0;
 }
 
-/* The devices between two recorder reads: the stage answering, the lease renewed, the blade
- * really open. 1 when tripped. */
-static int check_devices(struct run *r, int64_t now)
+/* The stage between two recorder reads: answering, no fault latched. 1 when tripped. */
+static int check_stage(struct run *r)
 {
-    struct instrument *in = r->in;
+    struct fesla_stage *st = r->in->stage;
     struct fesla_derr e = {0, ""};
     struct fesla_stage_status ss;
-    int rc = in->stage->ops->status(in->stage, &ss, &e);
-    if (rc) {
-        trip(r, CUT_FAILED, rc, "stage: %s", e.message);
+    int rc = WATCHED(r, WATCH_STAGE, st->ops->status(st, &ss, &e));
+    if (silent(r))
+        return 1;
+    if (rc || ss.fault) {
+        trip(r, CUT_FAILED, rc ? rc : ss.fault, "stage: %s",
+             rc ? bare("stage", e.message) : fesla_status_name(ss.fault));
         return 1;
     }
-    if (now - r->t_renew > r->lease_ns / 4) {
-        if ((rc = in->shutter->ops->renew(in->shutter, &e))) {
-            trip(r, CUT_FAILED, rc, "shutter: %s", e.message);
-            return 1;
-        }
-        r->t_renew = now;
-    }
-    if (!r->line && !r->shutter_checked &&
-        now - r->t_open > (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9)) {
-        struct fesla_shutter_status sh;
-        r->shutter_checked = 1;
-        if ((rc = in->shutter->ops->status(in->shutter, &sh, &e)) || sh.state != FESLA_SHUTTER_OPEN) {
-            trip(r, CUT_FAILED, rc ? rc : FESLA_E_STATE, "shutter: %s", rc ? e.message : "did not open");
-            return 1;
-        }
+    return 0;
+}
+
+/* The picker answering: one that is lost or silent can no longer be trusted to close, so the
+ * shutter and the stage close the beam. 1 when tripped. */
+static int check_gate(struct run *r)
+{
+    struct fesla_gate *g = r->in->gate;
+    struct fesla_derr e = {0, ""};
+    struct fesla_gate_status gs;
+    int rc = WATCHED(r, WATCH_GATE, g->ops->status(g, &gs, &e));
+    if (silent(r))
+        return 1;
+    if (rc) {
+        r->gate_failed = 1;
+        trip(r, CUT_FAILED, rc, "gate: %s", bare("gate", e.message));
+        return 1;
     }
     return 0;
+}
+
+/* The shutter answering, its lease renewed, and (once it has had time to open) the blade
+ * really open: a shutter that is lost, silent or not where it was told leaves the picker and
+ * the stage to close the beam. 1 when tripped. */
+static int check_shutter(struct run *r, int64_t now)
+{
+    struct fesla_shutter *sh = r->in->shutter;
+    struct fesla_derr e = {0, ""};
+    int rc = 0;
+    if (now - r->t_renew > r->lease_ns / 4) {
+        rc = WATCHED(r, WATCH_SHUTTER, sh->ops->renew(sh, &e));
+        r->t_renew = now;
+    }
+    struct fesla_shutter_status ss;
+    if (!rc)
+        rc = WATCHED(r, WATCH_SHUTTER, sh->ops->status(sh, &ss, &e));
+    if (silent(r))
+        return 1;
+    int opened = now - r->t_open > (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9);
+    if (!rc && !r->line && opened && ss.state != FESLA_SHUTTER_OPEN)
+        rc = fesla_fail(&e, FESLA_E_STATE, "did not open");
+    if (rc) {
+        trip(r, CUT_FAILED, rc, "shutter: %s", bare("shutter", e.message));
+        return 1;
+    }
+    return 0;
+}
+
+/* Every device, every turn of the watch: 1 when tripped. */
+static int check_devices(struct run *r, int64_t now)
+{
+    return check_stage(r) || check_gate(r) || check_shutter(r, now);
 }
 
 static void phase_watch(struct run *r)
@@ -323,8 +403,10 @@ static void phase_watch(struct run *r)
     struct job *j = r->j;
     for (;;) {
         struct fesla_derr e = {0, ""};
-        int rc = r->in->stage->ops->wait(r->in->stage, POLL_MS, &e);
+        int rc = WATCHED(r, WATCH_STAGE, r->in->stage->ops->wait(r->in->stage, POLL_MS, &e));
         int64_t now = fesla_now_ns();
+        if (silent(r))
+            return;
         int ab = atomic_load(&j->abort);
         if (ab) {
             trip(r, CUT_ABORTED, 0, "%s", why[ab]);
@@ -342,7 +424,7 @@ static void phase_watch(struct run *r)
             return;
         }
         if (rc != FESLA_E_TIMEOUT) { /* the wave failed */
-            trip(r, CUT_FAILED, motion_is_device_fault(rc) ? rc : 0, "stage: %s", e.message);
+            trip(r, CUT_FAILED, motion_is_device_fault(rc) ? rc : 0, "stage: %s", bare("stage", e.message));
             return;
         }
         if (check_devices(r, now)) /* still running, or a device that stopped answering? */
@@ -354,12 +436,15 @@ static void phase_watch(struct run *r)
 static void phase_close_beam(struct run *r)
 {
     struct fesla_derr e;
-    r->in->gate->ops->enable(r->in->gate, 0, &e);
-    r->in->shutter->ops->close(r->in->shutter, &e);
+    WATCHED(r, WATCH_GATE, r->in->gate->ops->enable(r->in->gate, 0, &e));
+    WATCHED(r, WATCH_SHUTTER, r->in->shutter->ops->close(r->in->shutter, &e));
+    watchdog_disarm(&r->c->m->wd);
+    silent(r);
     r->j->t_end_ns = fesla_now_ns();
     r->j->t_end_unix_ns = wall_ns();
-    if (!r->line)
-        r->dl.r.shutter_close_at_s = (r->j->t_end_ns - r->t_start) * 1e-9;
+    double closed = (r->j->t_end_ns - r->t_start) * 1e-9;
+    if (!r->line && r->dl.r.shutter_close_at_s > closed)
+        r->dl.r.shutter_close_at_s = closed;
 }
 
 /* Coverage costs a sampling of the whole surface: done once the beam is safe, not before the
@@ -460,6 +545,7 @@ void run_cut(struct motion_ctx *c, struct job *j)
         phase_close_beam(&r);
         phase_collect(&r);
     }
+    watchdog_disarm(&c->m->wd);
     c->running = NULL;
     c->tracing = 0;
     free(r.tr);

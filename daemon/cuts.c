@@ -287,6 +287,28 @@ static void cut_times(json_t *o, const struct job *j)
     json_object_set_new(o, "received_monotonic_ns", json_integer(j->received_ns));
 }
 
+/* The trace and the picker each count the delivered pulses; where they differ, say by how
+ * much and why the trace may be short (it ends where the recorder stopped answering). */
+static void pulses_note(json_t *o, const struct job *j)
+{
+    if (!j->t_start_ns)
+        return;
+    if (j->pulses_counted < 0) {
+        json_object_set_new(o, "pulses_note", json_string(
+            "the picker could not be read: pulses are the trace's reconstruction alone"));
+        return;
+    }
+    long long diff = (long long)j->pulses_counted - (long long)j->measured.pulses;
+    if (!diff)
+        return;
+    json_object_set_new(o, "pulses_difference", json_integer(diff));
+    char text[200];
+    snprintf(text, sizeof text, "the picker counted %lld %s pulses than the stage's trace shows%s",
+             llabs(diff), diff > 0 ? "more" : "fewer",
+             diff > 0 ? " (delivered after the trace ends)" : "");
+    json_object_set_new(o, "pulses_note", json_string(text));
+}
+
 static json_t *cut_json(struct job *j)
 {
     const struct prepared *P = j->prep;
@@ -304,6 +326,7 @@ static json_t *cut_json(struct job *j)
         json_object_set_new(o, "reason", json_string(j->reason));
     if (j->pulses_counted >= 0)
         json_object_set_new(o, "pulses_counted", json_integer(j->pulses_counted));
+    pulses_note(o, j);
     cut_times(o, j);
     json_object_set_new(o, "anchor", vec3(P->anchor));
     json_object_set_new(o, "model_check", model_check_json(&j->check));

@@ -27,6 +27,7 @@ feslad_core_src = files(
   'planner.c',
   'motion.c',
   'cut.c',
+  'watchdog.c',
   'model_check.c',
   'identify.c',
   'cmd_identify.c',

@@ -58,6 +58,11 @@ int motion_report(struct motion_ctx *c, int force, struct motion_msg *out)
         msg.code = e.code;
         snprintf(msg.message, sizeof msg.message, "%s", e.message);
     }
+    s->gate_ok = in->gate->ops->status(in->gate, &s->gate, &e) == FESLA_OK;
+    if (!s->gate_ok && s->stage_ok && s->shutter_ok) {
+        msg.code = e.code;
+        snprintf(msg.message, sizeof msg.message, "%s", e.message);
+    }
     s->busy = c->running ? c->running->kind : 0;
     s->cut_id = c->running && c->running->kind == JOB_CUT ? c->running->cut_id : 0;
     motion_send(c, &msg, 0);
@@ -155,6 +160,39 @@ static void run_move(struct motion_ctx *c, struct job *j)
     }
 }
 
+/* The shutter really moves: opened (with the picker disconnected, so nothing passes) and
+ * closed again, each read back after its delay. A blade stuck open or closed fails here,
+ * whatever fault it caused. A shutter on the stage's line cannot be moved by calls. */
+static int retest_shutter(struct instrument *in, struct fesla_derr *e)
+{
+    struct fesla_shutter *sh = in->shutter;
+    struct fesla_shutter_status s;
+    int rc = sh->ops->status(sh, &s, e);
+    if (rc || s.external)
+        return rc;
+    int64_t open_ns = (int64_t)(s.open_delay_s * 1e9) + 2000000;
+    int64_t close_ns = (int64_t)(s.close_delay_s * 1e9) + 2000000;
+    if ((rc = sh->ops->open(sh, 50, e)))
+        return rc;
+    motion_sleep_ns(open_ns);
+    rc = sh->ops->status(sh, &s, e);
+    int opened = !rc && s.state == FESLA_SHUTTER_OPEN;
+    sh->ops->close(sh, e);
+    if (rc)
+        return rc;
+    motion_sleep_ns(close_ns);
+    if ((rc = sh->ops->status(sh, &s, e)))
+        return rc;
+    if (!opened)
+        return fesla_fail(e, FESLA_E_STATE, "shutter: re-tested: does not open (stuck closed?)");
+    if (s.state != FESLA_SHUTTER_CLOSED)
+        return fesla_fail(e, FESLA_E_STATE, "shutter: re-tested: does not close (stuck open?)");
+    return FESLA_OK;
+}
+
+/* fault.clear: every device answers, the stage's latch clears, the picker is disconnected,
+ * and the shutter is moved and read back, so that a cause that is still there keeps the
+ * fault. */
 static void run_clear(struct motion_ctx *c, struct job *j)
 {
     struct instrument *in = c->m->in;
@@ -162,18 +200,24 @@ static void run_clear(struct motion_ctx *c, struct job *j)
     struct fesla_stage_status ss;
     struct fesla_shutter_status sh;
     struct fesla_gate_status gs;
+    instrument_beam_safe(in);
     int rc = in->stage->ops->clear_fault(in->stage, &e);
     if (!rc)
         rc = in->stage->ops->status(in->stage, &ss, &e);
     if (!rc)
-        rc = in->shutter->ops->status(in->shutter, &sh, &e);
-    if (!rc)
         rc = in->gate->ops->status(in->gate, &gs, &e);
+    if (!rc)
+        rc = in->shutter->ops->status(in->shutter, &sh, &e);
     if (!rc && ss.fault)
         rc = fesla_fail(&e, ss.fault, "stage: still reports a %s fault", fesla_status_name(ss.fault));
+    if (!rc && gs.enabled)
+        rc = fesla_fail(&e, FESLA_E_STATE, "gate: still enabled after safe()");
     if (!rc && sh.state != FESLA_SHUTTER_CLOSED && !sh.external)
         rc = fesla_fail(&e, FESLA_E_STATE, "shutter: still not closed");
+    if (!rc)
+        rc = retest_shutter(in, &e);
     if (rc) {
+        instrument_beam_safe(in);
         job_error(j, "fault", "the cause is still there: %s", e.message);
         return;
     }
@@ -232,13 +276,8 @@ static void *motion_main(void *arg)
         struct motion_msg sn;
         if (motion_report(&c, 0, &sn) && !atomic_load(&m->fault)) {
             const struct motion_snapshot *s = &sn.snap;
-            struct fesla_gate_status gs;
-            struct fesla_derr ge = {0, ""};
-            int grc = m->in->gate->ops->status(m->in->gate, &gs, &ge);
-            if (!s->stage_ok || !s->shutter_ok)
+            if (!s->stage_ok || !s->shutter_ok || !s->gate_ok)
                 motion_fault(&c, sn.code, "%s", sn.message);
-            else if (grc)
-                motion_fault(&c, grc, "%s", ge.message);
             else if (s->stage.fault)
                 motion_fault(&c, s->stage.fault, "stage: reports a %s fault",
                       fesla_status_name(s->stage.fault));
@@ -266,6 +305,8 @@ int motion_start(struct motion *m, void *zctx, const char *endpoint, struct inst
     /* connected here, before the thread runs: nothing either side sends is lost */
     m->sock = zmq_socket(zctx, ZMQ_PAIR);
     zmq_connect(m->sock, endpoint);
+    if (watchdog_start(&m->wd, in, &m->fault, (int)safety->device_timeout_ms, rt_priority))
+        return -1;
     return pthread_create(&m->thread, NULL, motion_main, m) ? -1 : 0;
 }
 
@@ -273,4 +314,5 @@ void motion_stop(struct motion *m)
 {
     atomic_store(&m->quit, 1);
     pthread_join(m->thread, NULL);
+    watchdog_stop(&m->wd);
 }

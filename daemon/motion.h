@@ -20,6 +20,7 @@
 #include "instrument.h"
 #include "model_check.h"
 #include "planner.h"
+#include "watchdog.h"
 
 #include <stdatomic.h>
 #include <stdint.h>
@@ -71,9 +72,10 @@ void job_free(struct job *j);
 
 struct motion_snapshot {
     int64_t t_ns;
-    int stage_ok, shutter_ok;
+    int stage_ok, shutter_ok, gate_ok;
     struct fesla_stage_status stage;
     struct fesla_shutter_status shutter;
+    struct fesla_gate_status gate;   /* the picker: enabled, its counters */
     int busy;                        /* enum job_kind running, 0 if idle */
     uint32_t cut_id;                 /* the cut running, 0 if none */
 };
@@ -100,6 +102,7 @@ struct motion {
     atomic_int fault;                /* latched by either thread; no cut starts while set */
     atomic_int quit;
     int started;                     /* control thread: the thread runs */
+    struct watchdog wd;              /* a device silent during a cut (watchdog.h) */
 };
 
 int motion_start(struct motion *m, void *zctx, const char *endpoint, struct instrument *in,

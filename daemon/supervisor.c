@@ -133,6 +133,9 @@ void supervisor_disarm(struct daemon *d, int reason)
 
 void supervisor_tick(struct daemon *d)
 {
+    char msg[200];
+    if (watchdog_take(&d->motion.wd, msg, sizeof msg)) /* the beam is already off */
+        supervisor_fault(d, FESLA_E_TIMEOUT, msg);
     if (d->sup.armed_until_ns && fesla_now_ns() >= d->sup.armed_until_ns)
         supervisor_disarm(d, ABORT_EXPIRED);
     supervisor_publish_state(d, NULL);

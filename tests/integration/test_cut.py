@@ -5,9 +5,12 @@ disarming, expired arming and injected driver faults (following error, a lost de
 device that stops answering, a stuck shutter) must each leave the beam closed, with the state
 `fault` where DESIGN §6 says so, until fault.clear.
 """
+import os
+import tempfile
 import time
 
 from harness import Daemon, events, pattern, run_tests
+from pulselog import PulseLog
 
 ANCHOR = {"stage": [100, 100, 100]}
 SERVO = 1 / 20000.0
@@ -210,9 +213,64 @@ def test_dwell_guard_refuses_plans():
         assert d.ok("status")["state"] == "idle"
 
 
+def realtime(d):
+    """Both the executor and its watchdog run SCHED_FIFO: only then is a reaction time a
+    promise that load cannot break (as root, in CI)."""
+    return "motion thread: SCHED_FIFO priority" in d.text() and "watchdog thread: SCHED_FIFO" not in d.text()
+
+
+def test_every_device_is_watched_during_a_cut():
+    """Each device lost or silent 0.12 s into a cut: the beam goes off by the other paths, the
+    cut fails with the fault, status names the device, and every pulse the picker delivered is
+    in the cut's record (the picker's count, or the reconstruction where the picker is the one
+    that failed). Judged from the picker's own log."""
+    for dev in ("gate", "shutter", "stage"):
+        for cause in ("lost", "timeout"):
+            log = os.path.join(tempfile.mkdtemp(prefix="fesla-pulses-"), "pulses")
+            opt = {dev: "fault_from = wave\nfault_%s_after_s = 0.12" % cause}
+            opt["gate"] = opt.get("gate", "") + "\npulse_log = " + log
+            with Daemon(sim_config(**opt)) as d:
+                d.ok("arm", seconds=30)
+                r = d.ok("cut", pattern=pattern("cylinder_open_y"), anchor=ANCHOR, timeout=30)
+                what = (dev, cause, r)
+                assert r["status"] == "failed" and dev in r["reason"], what
+                assert cause in r["reason"] or (cause == "lost" and "lost" in r["reason"]), what
+                s = d.ok("status")
+                assert s["state"] == "fault" and dev in s["fault"]["message"], (what, s)
+                h = s["health"]
+                assert set(h) >= {"stage", "shutter", "picker"}, h
+                assert h["picker" if dev == "gate" else dev]["ok"] is False, h
+                e = d.error("fault.clear", "fault")  # a device that is gone stays a fault
+                assert "still" in e["message"], e
+                rt = realtime(d)
+            p = PulseLog(log)
+            onset = p.onset()
+            assert onset and p.delivered and p.delivered[0] < onset, (what, p.faults)
+            late = (p.last_delivered() - onset) * 1e-6
+            print("%s %s: beam off %.2f ms after the fault" % (dev, cause, late))
+            if rt:  # 15 ms device timeout, then 5 ms
+                assert late <= (0 if cause == "lost" else 15) + 5 + 2, what
+            counted = r.get("pulses_counted", r["pulses"])
+            assert abs(counted - len(p.delivered)) <= 1, (what, len(p.delivered))
+            if counted != r["pulses"]:
+                assert r["pulses_difference"] == counted - r["pulses"] and "pulses_note" in r, r
+
+
+def test_fault_clear_retests_the_shutter():
+    """A blade stuck closed fails the cut; fault.clear moves the blade and keeps the fault."""
+    with Daemon(sim_config(shutter="fault_stuck = closed")) as d:
+        d.ok("arm", seconds=10)
+        r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)
+        assert r["status"] == "failed" and "did not open" in r["reason"], r
+        e = d.error("fault.clear", "fault")
+        assert "does not open" in e["message"], e
+        assert d.ok("status")["state"] == "fault"
+
+
 if __name__ == "__main__":
     run_tests([test_cut_reports_what_was_cut, test_keep_out_and_pixel_anchor,
                test_abort_closes_the_beam_within_a_servo_period, test_disarm_mid_cut,
                test_arming_expires, test_following_error_faults_and_latches,
                test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
-               test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans])
+               test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans,
+               test_every_device_is_watched_during_a_cut, test_fault_clear_retests_the_shutter])
