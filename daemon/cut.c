@@ -91,16 +91,18 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
 
 /* The watchdog (watchdog.h) already closed the beam because a device, or this thread, was
  * silent too long: end the cut as failed, with the fault. 1 when it had. */
-static int silent(struct run *r)
+static int silent(struct run *r, int rc, const struct fesla_derr *e)
 {
     int dev;
     struct watchdog *wd = &r->c->m->wd;
     if (r->tripped || !watchdog_tripped(wd, &dev))
         return r->tripped;
     r->gate_failed = dev == WATCH_GATE;
-    trip(r, CUT_FAILED, FESLA_E_TIMEOUT,
-         "%s: timeout: no answer within %d ms during the cut ([safety] device_timeout_ms)",
-         watchdog_device_name(dev), wd->timeout_ms);
+    const char *name = watchdog_device_name(dev);
+    /* what the call said when it came back at last, if it failed: the cause behind the silence */
+    trip(r, CUT_FAILED, rc ? rc : FESLA_E_TIMEOUT,
+         "%s: timeout: no answer within %d ms during the cut ([safety] device_timeout_ms)%s%s",
+         name, wd->timeout_ms, rc ? "; then: " : "", rc ? bare(name, e->message) : "");
     return 1;
 }
 
@@ -154,7 +156,7 @@ static int monitor(struct run *r, int check)
     size_t got = 0;
     struct fesla_derr e = {0, ""};
     int rc = WATCHED(r, WATCH_STAGE, st->ops->read_trace(st, r->ntr, r->tr + r->ntr, r->P->n - r->ntr, &got, &e));
-    if (check && silent(r))
+    if (check && silent(r, rc, &e))
         return 1;
     if (rc && !check)
         return 1;
@@ -283,7 +285,7 @@ static int phase_open_beam(struct run *r)
     r->t_open = r->t_renew = fesla_now_ns();
     /* from here the beam may come on: every device and this thread are watched */
     watchdog_arm(&r->c->m->wd, r->j->cut_id, &r->j->abort_ns);
-    if ((rc = WATCHED(r, WATCH_GATE, in->gate->ops->enable(in->gate, 1, &e))) || silent(r)) {
+    if ((rc = WATCHED(r, WATCH_GATE, in->gate->ops->enable(in->gate, 1, &e))) || silent(r, rc, &e)) {
         if (r->tripped)
             return -1;
         r->gate_failed = 1;
@@ -311,7 +313,7 @@ static int phase_start(struct run *r)
     }
     trail_depart(&r->in->trail, fesla_now_ns()); /* from now on the stage may move */
     int rc = WATCHED(r, WATCH_STAGE, r->in->stage->ops->start(r->in->stage, start_at, &t0, &e));
-    if (!rc && silent(r))
+    if (silent(r, rc, &e))
         return -1;
     if (rc) {
         trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", bare("stage", e.message));
@@ -335,7 +337,7 @@ static int check_stage(struct run *r)
     struct fesla_derr e = {0, ""};
     struct fesla_stage_status ss;
     int rc = WATCHED(r, WATCH_STAGE, st->ops->status(st, &ss, &e));
-    if (silent(r))
+    if (silent(r, rc, &e))
         return 1;
     if (rc || ss.fault) {
         trip(r, CUT_FAILED, rc ? rc : ss.fault, "stage: %s",
@@ -353,7 +355,7 @@ static int check_gate(struct run *r)
     struct fesla_derr e = {0, ""};
     struct fesla_gate_status gs;
     int rc = WATCHED(r, WATCH_GATE, g->ops->status(g, &gs, &e));
-    if (silent(r))
+    if (silent(r, rc, &e))
         return 1;
     if (rc) {
         r->gate_failed = 1;
@@ -378,7 +380,7 @@ static int check_shutter(struct run *r, int64_t now)
     struct fesla_shutter_status ss;
     if (!rc)
         rc = WATCHED(r, WATCH_SHUTTER, sh->ops->status(sh, &ss, &e));
-    if (silent(r))
+    if (silent(r, rc, &e))
         return 1;
     int opened = now - r->t_open > (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9);
     if (!rc && !r->line && opened && ss.state != FESLA_SHUTTER_OPEN)
@@ -405,7 +407,7 @@ static void phase_watch(struct run *r)
         struct fesla_derr e = {0, ""};
         int rc = WATCHED(r, WATCH_STAGE, r->in->stage->ops->wait(r->in->stage, POLL_MS, &e));
         int64_t now = fesla_now_ns();
-        if (silent(r))
+        if (silent(r, rc != FESLA_E_TIMEOUT ? rc : 0, &e))
             return;
         int ab = atomic_load(&j->abort);
         if (ab) {
@@ -439,7 +441,7 @@ static void phase_close_beam(struct run *r)
     WATCHED(r, WATCH_GATE, r->in->gate->ops->enable(r->in->gate, 0, &e));
     WATCHED(r, WATCH_SHUTTER, r->in->shutter->ops->close(r->in->shutter, &e));
     watchdog_disarm(&r->c->m->wd);
-    silent(r);
+    silent(r, 0, NULL);
     r->j->t_end_ns = fesla_now_ns();
     r->j->t_end_unix_ns = wall_ns();
     double closed = (r->j->t_end_ns - r->t_start) * 1e-9;
