@@ -13,7 +13,7 @@
  * Printed: requests, p50/p99/p99.9/max per phase, the p99 ratio, the replies lost, and RSS
  * over time with its growth over the second half. Goal (issue 14): status p99 <= 3 ms.
  *
- *   load [FESLAD] [--seconds S] [--clients N] [--slow N] [--think-ms T]
+ *   load [FESLAD] [--seconds S] [--clients N] [--slow N] [--think-ms T] [--no-camera]
  *   (FESLAD default build-release/daemon/feslad; S default 60 for the daemon, S/3 the floor)
  */
 #include <fcntl.h>
@@ -261,6 +261,7 @@ int main(int argc, char **argv)
     double seconds = 60;
     int nclients = 50, nslow = 10;
     long think_us = 20000;
+    int camera = 1;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--seconds") && i + 1 < argc)
             seconds = atof(argv[++i]);
@@ -268,6 +269,8 @@ int main(int argc, char **argv)
             nclients = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--slow") && i + 1 < argc)
             nslow = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--no-camera"))
+            camera = 0;
         else if (!strcmp(argv[i], "--think-ms") && i + 1 < argc)
             think_us = (long)(atof(argv[++i]) * 1000);
         else
@@ -286,7 +289,7 @@ int main(int argc, char **argv)
         return 1;
     }
     /* the camera streams all along: frames to disk, previews and progress on the bus */
-    if (ask("{\"id\":2,\"cmd\":\"acquire.start\",\"args\":{\"path\":\"load\",\"interval_s\":0.02,"
+    if (camera && ask("{\"id\":2,\"cmd\":\"acquire.start\",\"args\":{\"path\":\"load\",\"interval_s\":0.02,"
             "\"exposure_ms\":5,\"roi\":[0,0,256,256],\"preview_hz\":10,\"ring_frames\":64}}",
             5000))
         fprintf(stderr, "load: acquire.start failed: %s\n", status_reply);
