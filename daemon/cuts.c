@@ -112,7 +112,7 @@ static void plan_options(struct daemon *d, const double anchor[3], fesla_plan_op
 }
 
 static struct plan_request *plan_request_for(struct daemon *d, fesla_pattern *pat,
-                                             const double anchor[3], int kind)
+                                             const double anchor[3], int kind, int partial)
 {
     struct plan_request *q = calloc(1, sizeof *q);
     if (!q) {
@@ -131,6 +131,7 @@ static struct plan_request *plan_request_for(struct daemon *d, fesla_pattern *pa
     q->safety = d->cfg.safety;
     q->shutter_line = d->in.shutter_info.external;
     plan_options(d, anchor, &q->opt);
+    q->opt.allow_partial = partial;
     char *pj = fesla_pattern_to_json(pat);
     q->key = pj ? plan_key(q, pj) : NULL;
     free(pj);
@@ -157,10 +158,12 @@ static void plan_or_reuse(struct daemon *d, struct plan_request *q)
 static json_t *plan_facts(const struct plan_request *q)
 {
     const struct prepared *p = q->prep;
-    return json_pack("{sosososbsfsIsfsfssss}", "anchor", vec3(p->anchor), "from", vec3(p->from),
-                     "start_stage", vec3(p->pos[0]), "cached", q->cached, "plan_ms", q->plan_ms,
-                     "samples", (json_int_t)p->n, "duration_s", p->n / p->opt.rate_hz,
-                     "first_gate_s", p->first_gate_s, "raster", p->raster, "shaper", p->shaper);
+    return json_pack("{sosososbsfsIsfsfsssssssfss}", "anchor", vec3(p->anchor), "from",
+                     vec3(p->from), "start_stage", vec3(p->pos[0]), "cached", q->cached,
+                     "plan_ms", q->plan_ms, "samples", (json_int_t)p->n, "duration_s",
+                     p->n / p->opt.rate_hz, "first_gate_s", p->first_gate_s, "raster",
+                     p->raster, "shaper", p->shaper, "outcome", p->outcome, "box_coverage",
+                     p->box_coverage, "box_worst_stage", p->box_stage);
 }
 
 static int get_detail(const struct request *r, int *detail)
@@ -199,13 +202,14 @@ static int get_page(const struct request *r, int detail, int64_t *first, int64_t
 
 static void cmd_plan(struct daemon *d, struct request *r)
 {
-    static const char *const known[] = {"pattern", "anchor", "detail", "first", "count", NULL};
-    int detail = 0;
+    static const char *const known[] = {"pattern", "anchor", "detail", "first", "count",
+                                        "allow_partial", NULL};
+    int detail = 0, partial = 0;
     int64_t first, count;
     double anchor[3];
     fesla_pattern *pat;
     if (get_detail(r, &detail) || arg_known(r, known) || get_page(r, detail, &first, &count) ||
-        get_pattern(r, &pat))
+        arg_bool(r, "allow_partial", &partial) < 0 || get_pattern(r, &pat))
         return;
     if (!d->have_snap || get_anchor(d, r, 0, anchor)) {
         if (!d->have_snap)
@@ -213,7 +217,7 @@ static void cmd_plan(struct daemon *d, struct request *r)
         fesla_pattern_free(pat);
         return;
     }
-    struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_DRY_RUN);
+    struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_DRY_RUN, partial);
     struct pending *p = q ? pending_new(&d->pending, r, PENDING_PLAN) : NULL;
     if (!p) {
         plan_request_free(q);
@@ -379,11 +383,12 @@ static const struct job_listener started_listener = {.started = cut_started};
 
 static void cmd_cut(struct daemon *d, struct request *r)
 {
-    static const char *const known[] = {"pattern", "anchor", "wait", NULL};
-    int wait = 1;
+    static const char *const known[] = {"pattern", "anchor", "wait", "allow_partial", NULL};
+    int wait = 1, partial = 0;
     double anchor[3];
     fesla_pattern *pat = NULL;
-    if (arg_known(r, known) || arg_bool(r, "wait", &wait) < 0)
+    if (arg_known(r, known) || arg_bool(r, "wait", &wait) < 0 ||
+        arg_bool(r, "allow_partial", &partial) < 0)
         return;
     if (!r->dry && supervisor_refuse_busy_or_fault(d, r))
         return;
@@ -402,7 +407,7 @@ static void cmd_cut(struct daemon *d, struct request *r)
         fesla_pattern_free(pat);
         return;
     }
-    struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_FOR_CUT);
+    struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_FOR_CUT, partial);
     /* a dry cut is planned exactly as the real one (and so cached for it), then only reported */
     struct pending *p = q ? pending_new(&d->pending, r, r->dry ? PENDING_PLAN : PENDING_CUT_PLAN) : NULL;
     if (!p) {

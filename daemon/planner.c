@@ -1,6 +1,8 @@
 /* planner.c — the planner thread (see planner.h). */
 #include "planner.h"
 
+#include <stdbool.h>
+
 #include "clock.h"
 #include "delivery.h"
 #include "log.h"
@@ -77,12 +79,12 @@ char *plan_key(const struct plan_request *r, const char *pattern_json)
     char opts[1400];
     int k = snprintf(opts, sizeof opts,
                      "|a%.9g,%.9g,%.9g|f%.9g,%.9g,%.9g|r%.9g,%.9g|d%.9g,%.9g,%.9g|t%.9g|b%lld,%.9g"
-                     "|s%d,%.9g|l%d|m%s,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g",
+                     "|s%d,%.9g,%d|l%d|m%s,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g",
                      o->anchor_stage_um[0], o->anchor_stage_um[1], o->anchor_stage_um[2],
                      o->from_um[0], o->from_um[1], o->from_um[2], o->rate_hz, o->rep_rate_hz,
                      o->gate_delay_s, o->shutter_open_delay_s, o->shutter_close_delay_s,
                      o->tolerance_um, (long long)o->max_samples, o->max_duration_s, o->shaper,
-                     o->speed, r->shutter_line, m->name, m->delay_samples, m->v_max_um_s,
+                     o->speed, o->allow_partial, r->shutter_line, m->name, m->delay_samples, m->v_max_um_s,
                      m->a_max_um_s2, m->j_max_um_s3, m->f_rel_lo, m->f_rel_hi, m->zeta_rel_lo,
                      m->zeta_rel_hi);
     for (int i = 0; i < 9 && k < (int)sizeof opts; i++)
@@ -200,6 +202,19 @@ static json_t *summary_json(fesla_plan *plan, const struct prepared *pp)
                      pp->first_gate_s);
 }
 
+/* Complete or partial, and the coverage verified over the model's box (fesla_plan_box). */
+static json_t *box_json(fesla_plan *plan)
+{
+    const fesla_box_result *b = fesla_plan_box(plan);
+    json_t *parts = json_array();
+    for (int i = 0; i < fesla_pattern_parts(fesla_plan_pattern(plan)); i++)
+        json_array_append_new(parts, json_real(fesla_plan_part_coverage(plan, i)));
+    return json_pack("{sfsfsssisisfsIso}", "worst", b->coverage, "nominal", b->coverage_nominal,
+                     "worst_stage", b->worst_stage, "worst_part", b->worst_part, "stages",
+                     b->stages, "p99_um", b->p99_um, "keep_out_hits",
+                     (json_int_t)b->keep_out_hits, "parts", parts);
+}
+
 static void add_pulse(void *ctx, double t, const double p[3], double e)
 {
     (void)t, (void)e;
@@ -275,6 +290,20 @@ static json_t *detail_json(const struct plan_request *r, const struct prepared *
     return out;
 }
 
+/* The library's refusal as an API error: unplannable (valid, but no plan keeps the guarantee
+ * over the model's box) or invalid_argument, the field relative to the request's pattern. */
+static void plan_failed(struct plan_request *r, const fesla_error *e)
+{
+    bool own = !strncmp(e->field, "pattern", 7) && (e->field[7] == 0 || e->field[7] == '.');
+    char field[sizeof r->field];
+    snprintf(field, sizeof field, "%s%.100s", own ? "" : "pattern.", e->field);
+    if (e->code == FESLA_ERROR_NOMEM || !strcmp(e->field, "plan"))
+        fail(r, "internal", "", "planner: %s", e->problem);
+    else
+        fail(r, e->code == FESLA_ERROR_UNPLANNABLE ? "unplannable" : "invalid_argument", field,
+             "%s: %s (got %s)", field, e->problem, e->value);
+}
+
 static void plan_one(struct plan_request *r)
 {
     int64_t t0 = fesla_now_ns();
@@ -299,13 +328,7 @@ static void plan_one(struct plan_request *r)
     if (!plan) {
         free(pj);
         free(key);
-        if (!strcmp(e.field, "plan"))
-            fail(r, "internal", "", "planner: %s", e.problem);
-        else
-            fail(r, "invalid_argument", "pattern", "pattern: %s: %s (got %s)", e.field, e.problem,
-                 e.value);
-        if (strcmp(e.field, "plan") && strcmp(e.field, "pattern"))
-            snprintf(r->field, sizeof r->field, "pattern.%s", e.field);
+        plan_failed(r, &e);
         return;
     }
     struct prepared *pp = calloc(1, sizeof *pp);
@@ -336,6 +359,10 @@ static void plan_one(struct plan_request *r)
     pp->tolerance_um = fesla_pattern_tolerance(pp->pattern);
     snprintf(pp->raster, sizeof pp->raster, "%s", fesla_plan_raster(plan));
     snprintf(pp->shaper, sizeof pp->shaper, "%s", fesla_plan_shaper_name(plan));
+    const fesla_box_result *box = fesla_plan_box(plan);
+    snprintf(pp->outcome, sizeof pp->outcome, "%s", fesla_plan_outcome(plan));
+    snprintf(pp->box_stage, sizeof pp->box_stage, "%s", box->worst_stage);
+    pp->box_coverage = box->coverage;
     pp->first_gate_s = pp->last_gate_s = -1;
     fesla_sample buf[1024];
     size_t got, i = 0;
@@ -364,8 +391,8 @@ static void plan_one(struct plan_request *r)
         fesla_plan_free(plan);
         return;
     }
-    if (r->kind == PLAN_DRY_RUN)
-        pp->summary = summary_json(plan, pp);
+    if (r->kind == PLAN_DRY_RUN && (pp->summary = summary_json(plan, pp)))
+        json_object_set_new(pp->summary, "box", box_json(plan));
     fesla_plan_free(plan);
     r->prep = pp;
     r->ok = 1;

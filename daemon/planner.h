@@ -35,6 +35,9 @@ struct prepared {
     double first_gate_s, last_gate_s;
     double tolerance_um;
     char raster[32], shaper[16];
+    char outcome[12];                /* "complete", or "partial" when allow_partial asked */
+    double box_coverage;             /* worst predicted coverage over the model's box */
+    char box_stage[64];              /* where it is worst */
     json_t *summary;                 /* fesla-plan's summary, if evaluated (dry runs) */
     fesla_model model;               /* what it was planned for: every cut checks it (model_check.h) */
 };

@@ -18,14 +18,21 @@
 extern "C" {
 #endif
 
-#define FESLA_PATTERNS_VERSION 2
+#define FESLA_PATTERNS_VERSION 3
 
 /* Every failure names the field, the problem and the value, so that a user can fix the input
  * without reading code: "parts[1].normal: is parallel to up (got [0,0,1])". */
+typedef enum fesla_error_code {
+    FESLA_ERROR_INVALID = 0,     /* the input is wrong: fix the named field */
+    FESLA_ERROR_UNPLANNABLE = 1, /* valid, but no plan keeps the guarantee over the box */
+    FESLA_ERROR_NOMEM = 2,
+} fesla_error_code;
+
 typedef struct fesla_error {
     char field[96];
     char problem[192];
     char value[96];
+    int code; /* fesla_error_code */
 } fesla_error;
 
 /* ---- stage model ------------------------------------------------------------------------ */
@@ -178,6 +185,9 @@ typedef struct fesla_plan_options {
     double max_duration_s;
     fesla_shaper shaper;
     double speed; /* (0, 1]: scales the robust speed limits; the run-time-vs-error knob */
+    /* 0: a plan that misses the guarantee anywhere in the box is refused (FESLA_ERROR_
+     * UNPLANNABLE); 1: it is returned with outcome "partial" and its coverage */
+    int allow_partial;
 } fesla_plan_options;
 
 void fesla_plan_options_default(fesla_plan_options *o);
@@ -196,6 +206,26 @@ double fesla_plan_rate(const fesla_plan *plan);
 /* How the surface was rastered ("lines", "rings", "helix", "spiral", or a mix). */
 const char *fesla_plan_raster(const fesla_plan *plan); /* e.g. "lines", "rings", "spiral" */
 const char *fesla_plan_shaper_name(const fesla_plan *plan);
+
+/* What the plan was verified to deliver over the model's uncertainty box when it was made
+ * (docs/planner.md "The box"): the worst over every stage checked. */
+#define FESLA_COVERAGE_NOMINAL 0.999 /* guaranteed on the nominal stage */
+#define FESLA_COVERAGE_BOX 0.995     /* guaranteed everywhere in the box */
+typedef struct fesla_box_result {
+    int complete;           /* 1: the guarantee holds at every stage checked; 0: partial */
+    int stages;             /* stages of the box the plan was replayed on */
+    double coverage;        /* worst predicted coverage (share of the surface, all parts) */
+    double coverage_nominal;
+    double p99_um;          /* worst p99 distance of pulses to the surface */
+    int64_t keep_out_hits;  /* worst number of pulses in a keep-out */
+    int worst_part;         /* the part with the worst coverage */
+    char worst_stage[64];   /* where it is worst: "nominal", "f-10%,zeta-30%", ... */
+} fesla_box_result;
+const fesla_box_result *fesla_plan_box(const fesla_plan *plan);
+/* "complete" or "partial". */
+const char *fesla_plan_outcome(const fesla_plan *plan);
+/* Worst predicted coverage of part i over the stages checked. */
+double fesla_plan_part_coverage(const fesla_plan *plan, int part);
 
 typedef struct fesla_sample {
     int64_t n;      /* sample index; t = n / rate */

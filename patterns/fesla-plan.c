@@ -5,7 +5,10 @@
  *     --simulate          csv: add the modelled actual focus position
  *     --rate HZ --rep-rate HZ --model NAME|FILE --tolerance UM
  *     --shaper auto|none|zv|mzv|zvd|ei   --speed X   --from X,Y,Z
- * Invalid input exits 2 with "fesla-plan: <field>: <problem> (got <value>)".
+ *     --allow-partial     keep a plan that misses the guarantee somewhere in the model's box
+ *                         (its summary then says "outcome": "partial" and gives the coverage)
+ * Invalid input, and a pattern no plan can cut completely over the box, exit 2 with
+ * "fesla-plan: <field>: <problem> (got <value>)".
  * This is the only file of patterns/ that does I/O.
  */
 #include "fesla-patterns.h"
@@ -121,7 +124,7 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: fesla-plan [--format json|csv] [--simulate] [--rate HZ] [--rep-rate HZ]\n"
                "                  [--model NAME|FILE] [--tolerance UM] [--shaper KIND]\n"
-               "                  [--speed X] [--from X,Y,Z] PATTERN.json|-\n");
+               "                  [--speed X] [--from X,Y,Z] [--allow-partial] PATTERN.json|-\n");
 }
 
 static int print_json(fesla_plan *plan, const fesla_model *m, const fesla_plan_options *opt)
@@ -144,6 +147,18 @@ static int print_json(fesla_plan *plan, const fesla_model *m, const fesla_plan_o
                         json_pack("{sfsfsfsf}", "err_rms_um", s.err_rms_um, "err_p99_um",
                                   s.err_p99_um, "err_max_um", s.err_max_um, "coverage",
                                   s.coverage));
+    const fesla_box_result *box = fesla_plan_box(plan);
+    json_object_set_new(o, "outcome", json_string(fesla_plan_outcome(plan)));
+    json_t *parts = json_array();
+    for (int i = 0; i < fesla_pattern_parts(fesla_plan_pattern(plan)); i++)
+        json_array_append_new(parts, json_real(fesla_plan_part_coverage(plan, i)));
+    json_object_set_new(o, "box_coverage", json_real(box->coverage));
+    json_object_set_new(o, "box",
+                        json_pack("{sfsfsssisisfsIso}", "worst", box->coverage, "nominal",
+                                  box->coverage_nominal, "worst_stage", box->worst_stage,
+                                  "worst_part", box->worst_part, "stages", box->stages,
+                                  "p99_um", box->p99_um, "keep_out_hits",
+                                  (json_int_t)box->keep_out_hits, "parts", parts));
     json_t *w = json_array();
     for (int i = 0; i < s.nwarnings; i++)
         json_array_append_new(w, json_string(s.warnings[i]));
@@ -191,13 +206,14 @@ static int print_csv(fesla_plan *plan, int simulate)
 
 int main(int argc, char **argv)
 {
-    enum { O_RATE = 256, O_REP, O_MODEL, O_TOL, O_SHAPER, O_SPEED, O_FROM };
+    enum { O_RATE = 256, O_REP, O_MODEL, O_TOL, O_SHAPER, O_SPEED, O_FROM, O_PARTIAL };
     static const struct option longopts[] = {
         {"format", required_argument, 0, 'f'}, {"simulate", no_argument, 0, 's'},
         {"rate", required_argument, 0, O_RATE}, {"rep-rate", required_argument, 0, O_REP},
         {"model", required_argument, 0, O_MODEL}, {"tolerance", required_argument, 0, O_TOL},
         {"shaper", required_argument, 0, O_SHAPER}, {"speed", required_argument, 0, O_SPEED},
-        {"from", required_argument, 0, O_FROM}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
+        {"from", required_argument, 0, O_FROM}, {"allow-partial", no_argument, 0, O_PARTIAL},
+        {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     fesla_plan_options opt;
     fesla_plan_options_default(&opt);
     fesla_model model;
@@ -254,6 +270,9 @@ int main(int argc, char **argv)
         case O_FROM:
             if ((rc = parse_vec("--from", optarg, opt.from_um)))
                 return rc;
+            break;
+        case O_PARTIAL:
+            opt.allow_partial = 1;
             break;
         case 'h':
             usage(stdout);

@@ -10,6 +10,7 @@
  *   traj.c      the raw trajectory: a list of pieces evaluated at any time
  *   raster.c    parts -> pieces (lines, rings, helices, spirals) and their speeds
  *   plan.c      pieces -> shaped, fed-forward samples with robust gating (the stream)
+ *   verify.c    the plan replayed over the uncertainty box: complete, partial or refused
  *   coverage.c  surface sampling for the coverage measure
  *   placement.c judging delivered pulses: distance, keep-outs, coverage
  *   evaluate.c  replaying a plan through a (possibly wrong) model and judging the pulses
@@ -156,12 +157,12 @@ struct axis_phase {
 };
 void axis_sim_phase(const struct axis_sim *s, double tau, double dt, struct axis_phase *ph);
 
-/* The stages a plan must work for: the nominal one and each edge of the uncertainty box taken
- * one parameter at a time, on every axis at once. */
-#define MAX_FAMILY 9
+/* The stages a plan must work for: the nominal one, every corner of the uncertainty box (all
+ * axes at the same corner of their own box) and its centre (docs/planner.md "The box"). */
+#define MAX_FAMILY 18
 struct member {
     struct axis_params ax[3];
-    char label[40]; /* "nominal", "f-10%", "delay+10us", ... */
+    char label[64]; /* "nominal", "f-10%,zeta-30%", "delay+10us", "centre", ... */
 };
 struct family {
     int n;
@@ -343,9 +344,25 @@ void traj_move(struct traj *tr, const struct kstate *b, const struct design *d, 
 
 struct coverage;
 struct coverage *coverage_new(const fesla_pattern *pat, double grid_um, int64_t max_points);
+/* The same with each grid point jittered inside its cell (stratified sampling). */
+struct coverage *coverage_new_sampled(const fesla_pattern *pat, double grid_um,
+                                      int64_t max_points, bool jitter);
+int64_t coverage_part_points(const struct coverage *c, int part);
 void coverage_mark(struct coverage *c, const double x[3]);
+#define COVERAGE_SETS 16
+void coverage_mark_sets(struct coverage *c, const double (*x)[3], int nsets);
 double coverage_value(const struct coverage *c);
+double coverage_part_value(const struct coverage *c, int set, int part);
 void coverage_free(struct coverage *c);
+
+/* ---- verification over the box (verify.c) ----------------------------------------------- */
+
+struct verify;
+struct verify *verify_new(const fesla_pattern *pat, const struct family *fam);
+void verify_pulse(struct verify *v, int part, const double (*pos)[3]);
+int verify_result(const struct verify *v, fesla_box_result *r, double *part_cov,
+                  fesla_error *err);
+void verify_free(struct verify *v);
 
 /* ---- plan internals used by evaluate.c -------------------------------------------------- */
 

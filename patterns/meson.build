@@ -10,6 +10,7 @@ patterns_src = files(
   'raster.c',
   'plan.c',
   'coverage.c',
+  'verify.c',
   'placement.c',
   'evaluate.c',
   'excite.c',

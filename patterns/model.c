@@ -598,31 +598,83 @@ static double box_end(const fesla_axis_box *b, int p, int end)
     return p == 0 ? b->f_hz[end] : p == 1 ? b->zeta[end] : p == 2 ? b->gain[end] : b->delay_s[end];
 }
 
+static bool same_member(const struct member *a, const struct member *b)
+{
+    for (int k = 0; k < 3; k++)
+        for (int p = 0; p < 4; p++)
+            if (*param((struct axis_params *)&a->ax[k], p) !=
+                *param((struct axis_params *)&b->ax[k], p))
+                return false;
+    return true;
+}
+
+static void family_add(struct family *fam, const struct member *mb)
+{
+    for (int i = 0; i < fam->n; i++)
+        if (same_member(&fam->m[i], mb))
+            return;
+    if (fam->n < MAX_FAMILY)
+        fam->m[fam->n++] = *mb;
+}
+
+/* "f-10%,zeta-30%": how a member differs from nominal, named after axis x's share of the
+ * change as the box was written ("nominal" if it does not). */
+static void member_label(const struct member *nom, struct member *mb)
+{
+    static const char *const names[4] = {"f", "zeta", "gain", "delay"};
+    char *o = mb->label;
+    size_t left = sizeof mb->label;
+    o[0] = 0;
+    for (int p = 0; p < 4; p++) {
+        double n0 = *param((struct axis_params *)&nom->ax[0], p), e = *param(&mb->ax[0], p);
+        double dz = *param((struct axis_params *)&nom->ax[2], p) - *param(&mb->ax[2], p);
+        if (e == n0 && dz == 0)
+            continue;
+        int w = p == 3 ? snprintf(o, left, "%sdelay%+.3gus", o == mb->label ? "" : ",",
+                                  (e - n0) * 1e6)
+                       : snprintf(o, left, "%s%s%+.3g%%", o == mb->label ? "" : ",", names[p],
+                                  n0 ? 100 * (e / n0 - 1) : 0);
+        if (w < 0 || (size_t)w >= left)
+            break;
+        o += w, left -= (size_t)w;
+    }
+    if (!mb->label[0])
+        snprintf(mb->label, sizeof mb->label, "nominal");
+}
+
+/* Nominal, every corner of the box (each parameter with a width at its low or high end, on
+ * every axis at once) and its centre. Positions depend on each axis' own parameters only, so
+ * these "diagonal" members hold every corner of each axis' box; plan.c combines the axes (the
+ * 64 cross-axis corners of a box in f and zeta) by taking each axis' extremes. */
 void model_family(const fesla_model *m, struct family *fam)
 {
     model_nominal(m, &fam->m[0]);
     fam->n = 1;
-    static const char *const names[4] = {"f", "zeta", "gain", "delay"};
-    for (int p = 0; p < 4; p++)
-        for (int end = 0; end < 2; end++) {
-            struct member mb = fam->m[0];
-            bool differs = false;
-            for (int k = 0; k < 3; k++) {
-                double *v = param(&mb.ax[k], p), e = box_end(&m->box[k], p, end);
-                differs |= e != *v;
-                *v = e;
-            }
-            if (!differs)
-                continue;
-            /* named after axis x's share of the change, as the box was written */
-            double nom = *param(&fam->m[0].ax[0], p), e = *param(&mb.ax[0], p);
-            if (p == 3)
-                snprintf(mb.label, sizeof mb.label, "delay%+.3gus", (e - nom) * 1e6);
-            else
-                snprintf(mb.label, sizeof mb.label, "%s%+.3g%%", names[p],
-                         nom ? 100 * (e / nom - 1) : 0);
-            fam->m[fam->n++] = mb;
-        }
+    int dims[4], nd = 0;
+    for (int p = 0; p < 4; p++) {
+        bool wide = false;
+        for (int k = 0; k < 3; k++)
+            wide |= box_end(&m->box[k], p, 0) != box_end(&m->box[k], p, 1);
+        if (wide)
+            dims[nd++] = p;
+    }
+    for (int c = 0; c < (1 << nd); c++) {
+        struct member mb = fam->m[0];
+        for (int i = 0; i < nd; i++)
+            for (int k = 0; k < 3; k++)
+                *param(&mb.ax[k], dims[i]) = box_end(&m->box[k], dims[i], (c >> i) & 1);
+        member_label(&fam->m[0], &mb);
+        family_add(fam, &mb);
+    }
+    if (nd > 0) {
+        struct member mb = fam->m[0];
+        for (int i = 0; i < nd; i++)
+            for (int k = 0; k < 3; k++)
+                *param(&mb.ax[k], dims[i]) =
+                    (box_end(&m->box[k], dims[i], 0) + box_end(&m->box[k], dims[i], 1)) / 2;
+        snprintf(mb.label, sizeof mb.label, "centre");
+        family_add(fam, &mb);
+    }
 }
 
 void model_feedforward(const fesla_model *m, const struct family *fam, double dt,

@@ -19,7 +19,9 @@ void fesla__error(fesla_error *e, const char *field, const char *value, const ch
 {
     if (!e)
         return;
-    snprintf(e->field, sizeof e->field, "%s", field ? field : "");
+    /* never an empty field ("fesla-plan: : ..."): what has no name of its own is the pattern */
+    snprintf(e->field, sizeof e->field, "%s", field && field[0] ? field : "pattern");
+    e->code = FESLA_ERROR_INVALID;
     snprintf(e->value, sizeof e->value, "%s", value ? value : "");
     va_list ap;
     va_start(ap, fmt);

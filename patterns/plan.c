@@ -23,11 +23,25 @@
 #define HIST 256 /* commands remembered: the longest delay, in samples, plus two */
 #define MAX_WINDOWS 1024
 #define TCACHE 32
+#ifndef GATE_Z
+#define GATE_Z 2
+#endif
+#define PEND_PULSES 4         /* pulses per sample the verification follows (16 kHz in 20: 1) */
+#define CACHE_SAMPLES 200000  /* plans up to 10 s at 20 kHz are streamed once, then replayed */
+
+/* A pulse the gate let through, as each family member places it, for verify.c. */
+struct held_pulse {
+    int64_t k;
+    int part;
+    double pos[MAX_FAMILY][3];
+};
 
 struct pending {
     int64_t n;
     double cmd[3], act[3];
     int npulse, nwant;
+    int nheld;
+    struct held_pulse held[PEND_PULSES];
 };
 
 struct fesla_plan {
@@ -68,6 +82,15 @@ struct fesla_plan {
         int64_t key;
         struct axis_phase sub[MAX_FAMILY][3];
     } tc[TCACHE];
+    double where[MAX_FAMILY][3]; /* the last pulse decided, as each member places it */
+    int where_part;
+
+    /* verification over the box at creation (verify.c), and the samples it streamed */
+    struct verify *ver;
+    fesla_box_result box;
+    double *part_cov;
+    fesla_sample *cache;
+    int64_t ncache; /* == nsamples when every sample is cached */
 };
 
 void fesla_plan_options_default(fesla_plan_options *o)
@@ -248,6 +271,19 @@ static int build(fesla_plan *P, fesla_error *err)
             free(done);
             return -1;
         }
+        if (ro.stage_clipped && !P->opt.allow_partial) {
+            char v[96], field[128];
+            snprintf(field, sizeof field, "pattern%s%s", pat->parts[best].path[0] ? "." : "",
+                     pat->parts[best].path);
+            snprintf(v, sizeof v, "stage range [%g, %g] um", P->model.axis[0].min_um,
+                     P->model.axis[0].max_um);
+            fesla__error(err, field, v, "%s", "lies partly outside the stage range: it cannot "
+                         "be cut completely from this anchor");
+            if (err)
+                err->code = FESLA_ERROR_UNPLANNABLE;
+            free(done);
+            return -1;
+        }
         if (ro.stage_clipped)
             warn(P, "%s: part of the surface lies outside the stage range and is not cut",
                  pat->parts[best].path[0] ? pat->parts[best].path : "pattern");
@@ -311,6 +347,35 @@ oom:
  * AUTO_ZV_GAIN of the duration to be kept. */
 #define AUTO_ZV_GAIN 0.02
 
+static fesla_plan *create(const fesla_pattern *pat, const fesla_model *model,
+                          const fesla_plan_options *o, fesla_error *err);
+static int verify_plan(fesla_plan *P, fesla_error *err);
+
+/* The first of two candidate plans that keeps the guarantee over the box; with allow_partial
+ * the better covered of the two if neither does. Frees what it does not return. */
+static fesla_plan *verified(fesla_plan *a, fesla_plan *b, const fesla_plan_options *o,
+                            fesla_error *err)
+{
+    fesla_error eb;
+    if (a && verify_plan(a, err) == 0) {
+        fesla_plan_free(b);
+        return a;
+    }
+    if (b && verify_plan(b, a ? &eb : err) == 0) {
+        fesla_plan_free(a);
+        return b;
+    }
+    if (a && b && o->allow_partial && b->box.coverage > a->box.coverage) {
+        fesla_plan_free(a);
+        return b;
+    }
+    fesla_plan_free(b);
+    if (a && o->allow_partial && a->box.stages > 0)
+        return a;
+    fesla_plan_free(a);
+    return NULL;
+}
+
 static fesla_plan *plan_auto(const fesla_pattern *pat, const fesla_model *model,
                              const fesla_plan_options *o, fesla_error *err)
 {
@@ -321,27 +386,59 @@ static fesla_plan *plan_auto(const fesla_pattern *pat, const fesla_model *model,
     for (int i = 0; i < pat->nparts; i++)
         all_cups &= pat->parts[i].type == PART_CUP;
     if (all_cups)
-        return fesla_plan_create(pat, model, &on, err);
+        return verified(create(pat, model, &on, err), NULL, o, err);
     fesla_error ez, en;
-    fesla_plan *z = fesla_plan_create(pat, model, &oz, &ez);
-    fesla_plan *n = fesla_plan_create(pat, model, &on, &en);
+    fesla_plan *z = create(pat, model, &oz, &ez);
+    fesla_plan *n = create(pat, model, &on, &en);
     if (!z && !n) {
         if (err)
             *err = ez;
         return NULL;
     }
-    if (z && n && (double)z->nsamples < (1 - AUTO_ZV_GAIN) * (double)n->nsamples) {
-        fesla_plan_free(n);
-        return z;
-    }
-    if (!n)
-        return z;
-    fesla_plan_free(z);
-    return n;
+    if (z && n && (double)z->nsamples < (1 - AUTO_ZV_GAIN) * (double)n->nsamples)
+        return verified(z, n, o, err);
+    return n ? verified(n, z, o, err) : verified(z, NULL, o, err);
 }
 
 fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model,
                               const fesla_plan_options *opt, fesla_error *err)
+{
+    fesla_plan_options o;
+    if (opt)
+        o = *opt;
+    else
+        fesla_plan_options_default(&o);
+    if (!pat || !model || check_options(&o, err))
+        return create(pat, model, &o, err);
+    /* A plan that misses the guarantee somewhere in the box is tried again slower (every
+     * margin of the raster grows as the speed drops) before it is refused or, on request,
+     * kept as partial at the speed asked for. */
+    static const double slower[] = {1, 0.7, 0.5, 0.35};
+    for (int i = 0; i < 4; i++) {
+        fesla_plan_options oi = o;
+        oi.speed = o.speed * slower[i];
+        oi.allow_partial = 0;
+        fesla_error e;
+        memset(&e, 0, sizeof e);
+        fesla_plan *P = oi.shaper == FESLA_SHAPER_AUTO
+                            ? plan_auto(pat, model, &oi, &e)
+                            : verified(create(pat, model, &oi, &e), NULL, &oi, &e);
+        if (P)
+            return P;
+        if (i == 0 && err) /* the first refusal is the one told */
+            *err = e;
+        if (e.code != FESLA_ERROR_UNPLANNABLE)
+            return NULL;
+    }
+    if (!o.allow_partial)
+        return NULL;
+    return o.shaper == FESLA_SHAPER_AUTO ? plan_auto(pat, model, &o, err)
+                                         : verified(create(pat, model, &o, err), NULL, &o, err);
+}
+
+/* A plan built but not yet verified over the box. */
+static fesla_plan *create(const fesla_pattern *pat, const fesla_model *model,
+                          const fesla_plan_options *opt, fesla_error *err)
 {
     if (!pat || !model) {
         fesla__error(err, "plan", "", "needs a pattern and a model");
@@ -354,8 +451,6 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
         fesla_plan_options_default(&o);
     if (check_options(&o, err))
         return NULL;
-    if (o.shaper == FESLA_SHAPER_AUTO)
-        return plan_auto(pat, model, &o, err);
     fesla_plan *P = calloc(1, sizeof *P);
     if (!P) {
         fesla__error(err, "plan", "", "out of memory");
@@ -439,6 +534,9 @@ void fesla_plan_free(fesla_plan *P)
     traj_free(&P->tr);
     fesla_pattern_free(P->pat);
     free(P->buf);
+    free(P->cache);
+    free(P->part_cov);
+    verify_free(P->ver);
     free(P);
 }
 
@@ -555,31 +653,51 @@ static bool in_stage(const fesla_plan *P, const double x[3])
     return true;
 }
 
-/* Decide pulse k: every model on the surface of the piece's part, outside keep-outs. */
+/* Decide pulse k. Each axis' position depends on its own stage only, so over the whole box
+ * (every member's value per axis, crossed between axes: 64 corners for f and zeta) the focus
+ * lies in the box spanned by each axis' extremes; the pulse is kept only if every corner of
+ * that box is within tolerance of the piece's part and the whole box misses every keep-out. */
 static bool want_pulse(fesla_plan *P, double tk, int64_t n)
 {
     int pi = eligible(P, tk);
     if (pi < 0)
         return false;
     const struct part *part = &P->pat->parts[P->tr.p[pi].part];
+    P->where_part = P->tr.p[pi].part;
     double tau = tk - n * P->dt;
     const struct axis_phase(*sub)[3] = propagators(P, tau);
-    for (int m = 0; m < P->fam.n; m++) {
-        double pos[3];
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int m = 0; m < P->fam.n; m++)
         for (int a = 0; a < 3; a++) {
             double vo, vn;
             inputs(P, m, a, n, &vo, &vn);
             const struct axis_phase *ph = &sub[m][a];
-            pos[a] = P->opt.from_um[a] + ph->a[0] * P->y[m][a][0] + ph->a[1] * P->y[m][a][1] +
-                     ph->b_old * vo + ph->b_new * vn;
+            double x = P->opt.from_um[a] + ph->a[0] * P->y[m][a][0] + ph->a[1] * P->y[m][a][1] +
+                       ph->b_old * vo + ph->b_new * vn;
+            P->where[m][a] = x;
+            lo[a] = fmin(lo[a], x);
+            hi[a] = fmax(hi[a], x);
         }
-        if (surface_distance(part, pos) > P->D.tol_gate)
-            return false;
-        for (int i = 0; i < P->pat->nparts; i++)
-            if (part_in_keep_out(&P->pat->parts[i], pos, 0.02))
+    for (int m = 0; m < P->fam.n; m++)
+        for (int c = 0; c < GATE_Z; c++) {
+            double pos[3] = {P->where[m][0], P->where[m][1], c ? hi[2] : lo[2]};
+            if (GATE_Z == 1)
+                pos[2] = P->where[m][2];
+            if (c && hi[2] == lo[2])
+                continue;
+            if (surface_distance(part, pos) > P->D.tol_gate || !in_stage(P, pos))
                 return false;
-        if (!in_stage(P, pos))
-            return false;
+        }
+    /* keep-outs: the point of the box nearest to each sphere's centre */
+    for (int i = 0; i < P->pat->nparts; i++) {
+        const struct part *q = &P->pat->parts[i];
+        for (int j = 0; j < q->nkeep; j++) {
+            double d2 = 0;
+            for (int a = 0; a < 3; a++)
+                d2 += sqr(q->keep[j].c[a] - clampd(q->keep[j].c[a], lo[a], hi[a]));
+            if (d2 < sqr(q->keep[j].r + 0.02))
+                return false;
+        }
     }
     return true;
 }
@@ -597,7 +715,7 @@ static void step(fesla_plan *P)
 {
     int64_t n = P->n;
     struct pending *pe = &P->buf[n % P->nbuf];
-    memset(pe, 0, sizeof *pe);
+    pe->npulse = pe->nwant = pe->nheld = 0;
     pe->n = n;
     double u[3];
     command(P, n, u);
@@ -620,6 +738,12 @@ static void step(fesla_plan *P)
             if (gp->n == gn) {
                 gp->npulse++;
                 gp->nwant += w;
+                if (w && P->ver && gp->nheld < PEND_PULSES) {
+                    struct held_pulse *hp = &gp->held[gp->nheld++];
+                    hp->k = P->k;
+                    hp->part = P->where_part;
+                    memcpy(hp->pos, P->where, (size_t)P->fam.n * sizeof P->where[0]);
+                }
                 /* a pulse right on a sample boundary: keep both neighbours consistent */
                 double fr = g - floor(g + 1e-9);
                 if ((fr < 2e-9 || fr > 1 - 2e-9) && gn - 1 > n - P->nbuf && gn >= 1) {
@@ -673,10 +797,18 @@ static void emit(fesla_plan *P, fesla_sample *s)
     s->gate = g;
     P->last_gate = g;
     s->shutter = shutter_at(P, n);
+    /* the pulses this gate sample lets through are delivered if the shutter is open for them */
+    for (int i = 0; g && P->ver && i < pe->nheld; i++) {
+        const struct held_pulse *hp = &pe->held[i];
+        double tk = (double)hp->k / P->opt.rep_rate_hz;
+        int64_t si = (int64_t)floor((tk - P->opt.shutter_open_delay_s) * P->opt.rate_hz);
+        if (si >= 0 && shutter_at(P, si))
+            verify_pulse(P->ver, hp->part, (const double(*)[3])hp->pos);
+    }
     P->emitted++;
 }
 
-size_t fesla_plan_read(fesla_plan *P, fesla_sample *buf, size_t max)
+static size_t stream(fesla_plan *P, fesla_sample *buf, size_t max)
 {
     size_t got = 0;
     while (got < max && P->emitted < P->nsamples) {
@@ -688,4 +820,57 @@ size_t fesla_plan_read(fesla_plan *P, fesla_sample *buf, size_t max)
         emit(P, &buf[got++]);
     }
     return got;
+}
+
+size_t fesla_plan_read(fesla_plan *P, fesla_sample *buf, size_t max)
+{
+    if (P->ncache != P->nsamples || !P->cache)
+        return stream(P, buf, max);
+    /* streamed once already, when it was verified */
+    int64_t left = P->nsamples - P->emitted;
+    size_t got = (size_t)(left < (int64_t)max ? left : (int64_t)max);
+    memcpy(buf, P->cache + P->emitted, got * sizeof *buf);
+    P->emitted += (int64_t)got;
+    return got;
+}
+
+/* Stream the plan once, judging every delivered pulse over the box (verify.c), and keep the
+ * samples if they fit so that the caller's own read costs nothing. Returns verify_result's. */
+static int verify_plan(fesla_plan *P, fesla_error *err)
+{
+    P->ver = verify_new(P->pat, &P->fam);
+    free(P->part_cov);
+    P->part_cov = calloc((size_t)P->pat->nparts, sizeof *P->part_cov);
+    if (!P->ver || !P->part_cov) {
+        verify_free(P->ver);
+        P->ver = NULL;
+        fesla__error(err, "plan", "", "out of memory");
+        if (err)
+            err->code = FESLA_ERROR_NOMEM;
+        return -1;
+    }
+    if (!P->cache && P->nsamples <= CACHE_SAMPLES)
+        P->cache = malloc((size_t)P->nsamples * sizeof *P->cache); /* NULL: stream again */
+    P->ncache = 0;
+    fesla_plan_rewind(P);
+    fesla_sample local[512];
+    for (;;) {
+        fesla_sample *dst = P->cache ? P->cache + P->emitted : local;
+        size_t want = P->cache ? 4096 : 512;
+        if (stream(P, dst, want) == 0)
+            break;
+    }
+    int rc = verify_result(P->ver, &P->box, P->part_cov, err);
+    verify_free(P->ver);
+    P->ver = NULL;
+    P->ncache = P->cache ? P->nsamples : 0;
+    fesla_plan_rewind(P);
+    return rc;
+}
+
+const fesla_box_result *fesla_plan_box(const fesla_plan *P) { return &P->box; }
+const char *fesla_plan_outcome(const fesla_plan *P) { return P->box.complete ? "complete" : "partial"; }
+double fesla_plan_part_coverage(const fesla_plan *P, int i)
+{
+    return i >= 0 && i < P->pat->nparts && P->part_cov ? P->part_cov[i] : -1;
 }

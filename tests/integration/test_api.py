@@ -65,8 +65,23 @@ def test_every_error_code():
         assert e["field"] == "anchor.stage", e
         e = d.error("plan", "invalid_argument", pattern=ARC, anchor={"pixel": [-5, 3]})
         assert e["field"] == "anchor.pixel", e
+        # unplannable: half of this plane lies beyond the stage's z range; partial on request
+        half_out = {"type": "plane", "center": [0, 0, -100], "normal": [1, 0, 0],
+                    "width": 6, "height": 6, "up": [0, 1, 0]}
+        at = {"stage": [100, 100, 100]}
+        e = d.error("plan", "unplannable", pattern=half_out, anchor=at)
+        assert e["field"] == "pattern" and "stage range" in e["message"], e
+        e = d.error("plan", "invalid_argument", pattern=half_out, anchor=at, allow_partial=1)
+        assert e["field"] == "allow_partial", e
+        r = d.ok("plan", pattern=half_out, anchor=at, allow_partial=True)
+        assert r["outcome"] == "partial" and r["box_coverage"] < 0.9, r
+        assert r["box"]["worst"] == r["box_coverage"] and len(r["box"]["parts"]) == 1, r
+        r = d.ok("plan", pattern=ARC, anchor=at)
+        assert r["outcome"] == "complete" and r["box_coverage"] >= 0.995, r
         # busy: a second cut while the first one runs
         d.ok("arm", seconds=30)
+        e = d.error("cut", "unplannable", pattern=half_out, anchor=at)
+        assert e["field"] == "pattern", e
         d.sock.send_json({"id": 100, "cmd": "cut",
                           "args": {"pattern": pattern("cylinder_open_y"), "anchor": {"stage": [100, 100, 100]}}})
         time.sleep(0.1)

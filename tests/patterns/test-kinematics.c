@@ -222,13 +222,19 @@ static void test_feedforward_centred(void **st)
     fesla_model_p545(&m);
     struct family fam;
     model_family(&m, &fam);
-    assert_int_equal(fam.n, 4); /* nominal, f-10 %, f+10 %, zeta-30 % */
+    /* nominal, the four corners of f x zeta and the centre */
+    assert_int_equal(fam.n, 6);
+    assert_string_equal(fam.m[0].label, "nominal");
+    int found = 0;
+    for (int i = 0; i < fam.n; i++)
+        found += !strcmp(fam.m[i].label, "f-10%,zeta-30%") || !strcmp(fam.m[i].label, "centre");
+    assert_int_equal(found, 2);
     struct feedforward ff;
     model_feedforward(&m, &fam, 5e-5, &ff);
     double w = 2 * M_PI * 100;
-    /* lag coefficients 2 zeta / w over the family: 1.061, 0.955, 0.868, 0.668 ms */
-    assert_float_equal(ff.tau_spread[0], 2 * 0.3 / (0.9 * w) - 2 * 0.21 / w, 1e-9);
-    assert_float_equal(ff.tau[0], (2 * 0.3 / (0.9 * w) + 2 * 0.21 / w) / 2, 1e-9);
+    /* lag coefficients 2 zeta / w: the corners (f-10%, zeta 0.3) and (f+10%, zeta 0.21) */
+    assert_float_equal(ff.tau_spread[0], 2 * 0.3 / (0.9 * w) - 2 * 0.21 / (1.1 * w), 1e-9);
+    assert_float_equal(ff.tau[0], (2 * 0.3 / (0.9 * w) + 2 * 0.21 / (1.1 * w)) / 2, 1e-9);
     /* with no uncertainty the feed-forward is the exact model inverse */
     double z[2] = {0, 0};
     fesla_model_set_box(&m, z, z, z, z);

@@ -136,7 +136,7 @@ static void test_degenerate_inputs(void **st)
 {
     (void)st;
     refused("not json", "(json)", "line 1");
-    refused("[1,2]", "", "[1,2]");
+    refused("[1,2]", "pattern", "[1,2]");
     refused("{}", "type", NULL);
     refused("{\"type\":7}", "type", "7");
     refused("{\"type\":\"sphere\",\"radius\":1}", "type", "sphere");

@@ -124,5 +124,30 @@ refused(["--model", bad, ARC], "model.axes.x.f_hz", value="-5")
 refused(["--bogus", ARC], "options", value="--bogus")
 refused([], "PATTERN")
 
+# --- complete, refused or partial over the model's box ------------------------------------
+expect(d["outcome"] == "complete" and d["box_coverage"] >= 0.995 and d["box"]["stages"] >= 5,
+       "a shared pattern is complete over the box (%s, %s)" % (d["outcome"], d["box_coverage"]))
+HALF_OUT = ('{"type":"multi","parts":[{"type":"plane","normal":[1,0,0],"width":4,"height":4},'
+            '{"type":"plane","center":[0,0,-100],"normal":[1,0,0],"width":6,"height":6,'
+            '"up":[0,1,0]}]}')
+r = run("--from", "0,0,-97", "-", stdin=HALF_OUT)
+line = r.stderr.strip()
+expect(r.returncode == 2 and not r.stdout and
+       line.startswith("fesla-plan: pattern.parts[1]: lies partly outside the stage range"),
+       "refuses what cannot be cut completely, naming the part: exit %d %r" % (r.returncode, line))
+r = run("--allow-partial", "--from", "0,0,-97", "-", stdin=HALF_OUT)
+dp = json.loads(r.stdout) if r.returncode == 0 else {}
+expect(dp.get("outcome") == "partial" and dp["box_coverage"] < 0.95 and
+       dp["box"]["parts"][0] > 0.99 and dp["box"]["parts"][1] < 0.9,
+       "--allow-partial: outcome partial with the coverage per part (%r)" % dp.get("box"))
+# a forced shaper too fast for the stage: the coverage, the part and the stage are named
+CUP = '{"type":"cup","radius":2.5,"opening":[-1,0.5,0.3],"opening_half_angle_deg":60}'
+r = run("--shaper", "zv", "--speed", "4", "-", stdin=CUP)
+m = re.match(r"^fesla-plan: pattern: cannot be covered within tolerance: coverage (0\.\d+) on "
+             r"model (\S+) \(got coverage 0\.\d+ < 0\.99\d\)$", r.stderr.strip())
+expect(r.returncode == 2 and m is not None, "unplannable message: %r" % r.stderr.strip())
+expect(all(": :" not in run("-", stdin=t).stderr for t in ("[1,2]", "{}", '{"type":"multi"}')),
+       "no error has an empty field")
+
 print("%d failure(s)" % len(failures))
 sys.exit(1 if failures else 0)
