@@ -17,7 +17,8 @@ struct coverage {
     uint16_t *hit; /* one bit per set of pulses (up to COVERAGE_SETS) */
     int nparts;
     int64_t *part_start; /* points of part i are [part_start[i], part_start[i + 1]) */
-    double a2, c2; /* voxel semi-axes squared (lateral, axial) */
+    double a2, c2;  /* the largest voxel's semi-axes squared (lateral, axial): the reach */
+    float (*inv)[2]; /* per point: 1 / semi-axes^2 of its own part's voxel */
     double lo[3], cs;
     int nx, ny, nz;
     int64_t *start; /* cell -> first point index (counting sort), size ncell+1 */
@@ -141,14 +142,23 @@ struct coverage *coverage_new_sampled(const fesla_pattern *pat, double grid_um,
     }
     c->part_start[pat->nparts] = s.n;
     c->npts = s.n;
-    /* the voxel: every part shares one in practice; take the smallest to stay conservative */
-    double a = INFINITY, cz = INFINITY;
+    /* each point is covered by a pulse inside its own part's voxel (parts of a multi may
+     * have their own spots); cells are searched as far as the largest voxel reaches */
+    double a = 0, cz = 0;
     for (int i = 0; i < pat->nparts; i++) {
-        a = fmin(a, pat->parts[i].lateral_um / 2);
-        cz = fmin(cz, pat->parts[i].axial_um / 2);
+        a = fmax(a, pat->parts[i].lateral_um / 2);
+        cz = fmax(cz, pat->parts[i].axial_um / 2);
     }
     c->a2 = a * a;
     c->c2 = cz * cz;
+    c->inv = s.oom ? NULL : malloc((size_t)(s.n ? s.n : 1) * sizeof *c->inv);
+    if (!c->inv)
+        s.oom = true;
+    for (int i = 0; i < pat->nparts && !s.oom; i++)
+        for (int64_t q = c->part_start[i]; q < c->part_start[i + 1]; q++) {
+            c->inv[q][0] = (float)(4 / sqr(pat->parts[i].lateral_um));
+            c->inv[q][1] = (float)(4 / sqr(pat->parts[i].axial_um));
+        }
     if (s.oom || c->npts == 0) {
         if (!s.oom)
             return c; /* empty surface: coverage is undefined, reported as 0 */
@@ -263,7 +273,7 @@ static void mark_group(struct coverage *c, const double (*x)[3], int group, int 
                         if (!(all >> s & 1) || (c->hit[i] >> s & 1))
                             continue;
                         double dx = p[0] - x[s][0], dy = p[1] - x[s][1], dz = p[2] - x[s][2];
-                        if ((dx * dx + dy * dy) / c->a2 + dz * dz / c->c2 <= 1)
+                        if ((dx * dx + dy * dy) * c->inv[i][0] + dz * dz * c->inv[i][1] <= 1)
                             c->hit[i] |= (uint16_t)(1u << s);
                     }
                 }
@@ -300,5 +310,6 @@ void coverage_free(struct coverage *c)
     free(c->start);
     free(c->idx);
     free(c->part_start);
+    free(c->inv);
     free(c);
 }

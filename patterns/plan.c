@@ -181,7 +181,10 @@ static void design_numbers(fesla_plan *P, fesla_shaper kind)
     double margin = shaped ? 0.96 : 0.90;
     D->vmax = m->v_max_um_s * margin;
     D->amax = m->a_max_um_s2 * margin;
-    D->jmax = m->j_max_um_s3 * margin;
+    /* jerk rings most on top of the reference: the stage's measured jerk (finite differences
+     * at the plan rate) overshoots the reference's by up to 5 % on the nominal stage, and a
+     * stage 10 % stiffer by 25 % more (tests/patterns/generate.py) */
+    D->jmax = m->j_max_um_s3 * margin * 0.88;
     D->rep_hz = P->opt.rep_rate_hz;
     D->speed = P->opt.speed;
     for (int k = 0; k < 3; k++) {

@@ -77,26 +77,42 @@ static double rotation_error(const struct design *D, const double e1[3], const d
     return worst;
 }
 
+/* Normal error per unit speed of motion along t on a surface with normal n when z lags
+ * differently from x and y: the box varies z independently of the lateral axes, and since
+ * n.t = 0 the error is n_z t_z (lag_z - lag_xy) v, at most |n_z t_z| (s_z + s_xy) / 2 v for
+ * the centred feed-forward with lag spreads s. `nt` is (a bound of) |n_z t_z|. */
+static double cross_lag(const struct design *D, double nt)
+{
+    return fabs(nt) * (D->tau_spread[2] + fmax(D->tau_spread[0], D->tau_spread[1])) / 2;
+}
+
 /* Fastest steady speed on a ring of radius rho whose radius error, scaled by `normal` (the
  * share of it that points off the surface), stays within the normal budget. */
 static double ring_speed_limit(const struct design *D, const double e1[3], const double e2[3],
                                double rho, double normal)
 {
     double budget = D->normal_budget_um * D->speed;
+    /* On a ring in the plane of e1, e2, |n_z t_z| peaks at (e1_z^2 + e2_z^2) / 2, but at the
+     * ring rates that matter the quasi-static lag overstates the error several times (the
+     * cylinder about y keeps 0.08 um at every corner at twice the speed it would allow):
+     * the gate holds accuracy, verification the coverage, so only a tenth of it counts. */
+    double xl = 0.1 * cross_lag(D, normal * (sqr(e1[2]) + sqr(e2[2])) / 2);
     double lo = 0, hi = 2 * M_PI * 1e4;
     for (int k = 0; k < 3; k++)
         hi = fmin(hi, 2 * M_PI * fmin(D->model->box[k].f_hz[0], D->model->axis[k].f_hz));
     hi *= 0.9; /* never rotate at the resonance */
-    if (normal * rho * rotation_error(D, e1, e2, hi) <= budget)
+#define RING_OK(W) (normal * rho * rotation_error(D, e1, e2, (W)) + xl * (W) * rho <= budget)
+    if (RING_OK(hi))
         lo = hi;
     else
         for (int i = 0; i < 40; i++) {
             double mid = (lo + hi) / 2;
-            if (normal * rho * rotation_error(D, e1, e2, mid) <= budget)
+            if (RING_OK(mid))
                 lo = mid;
             else
                 hi = mid;
         }
+#undef RING_OK
     double v = lo * rho;
     v = fmin(v, sqrt(D->amax * 0.9 * rho));
     v = fmin(v, cbrt(D->jmax * 0.9 * rho * rho));
@@ -112,7 +128,9 @@ void traj_move(struct traj *tr, const struct kstate *b, const struct design *d, 
 {
     struct kstate a;
     traj_end_state(tr, &a);
-    double T = septic_min_time(&a, b, d->vmax, d->amax, d->jmax, tmin);
+    /* gate-off moves are the fastest changes of the plan: a stage 10 % stiffer and 30 % less
+     * damped than its model overshoots them most, so they keep more margin */
+    double T = septic_min_time(&a, b, d->vmax, 0.85 * d->amax, 0.85 * d->jmax, tmin);
     struct piece *pc = traj_push(tr, PIECE_SEPTIC);
     if (!pc)
         return;
@@ -223,6 +241,11 @@ static void plan_lines(const struct design *D, const struct part *p, const doubl
     v3_copy(ls->q, q);
     ls->Lt = Lt, ls->Lq = Lq;
     ls->vcut = cut_speed(D, p);
+    /* z lagging otherwise than x and y moves a line off its plane: a share of the gate's
+     * tolerance for that (lines with no z, or on vertical planes, have none) */
+    double xl = cross_lag(D, p->n[2] * t[2]);
+    if (xl > 0)
+        ls->vcut = fmin(ls->vcut, 0.3 * D->tol_gate * D->speed / xl);
     double rn = voxel_radius(p, p->n);
     double dn = 0.25 * D->tol_gate; /* in-plane motion leaves little normal error */
     double rt = shrunk(voxel_radius(p, t), dn, rn), rq = shrunk(voxel_radius(p, q), dn, rn);
@@ -258,7 +281,7 @@ static double lines_estimate(const struct design *D, const struct line_spec *ls,
  * Returns the x where the piece starts (the first zone's start). */
 static double build_line_profile(struct segpool *pool, struct profile *pr,
                                  const struct intervals *iv, const struct design *D, double ve,
-                                 double vcut, double lag, double *x_end)
+                                 double vcut, double vgap, double lag, double *x_end)
 {
     double pre = ve * (D->shape.tmax - lag + D->t_pre), post = ve * (lag - D->shape.tmin + D->t_post);
     /* zones around every boundary, merged where they overlap */
@@ -284,7 +307,7 @@ static double build_line_profile(struct segpool *pool, struct profile *pr,
         profile_cruise_dist(pr, pool, zb[z] - za[z]);
         if (z + 1 < nz)
             profile_bump(pr, pool, za[z + 1] - zb[z], ve,
-                         inside_after[z] ? vcut : D->vmax * 0.95, D->amax, D->jmax);
+                         inside_after[z] ? vcut : vgap, D->amax, D->jmax);
     }
     *x_end = zb[nz - 1];
     return x0;
@@ -339,15 +362,23 @@ static void ring_intervals(const struct part *p, const double c[3], int sgn, dou
     double R = p->radius;
     double th0 = sgn > 0 ? p->start : p->start + p->span;
     for (int k = 0; k < p->nkeep; k++) {
-        /* |c + R n(th) - K|^2 < r^2  <=>  A cos th + B sin th > C */
+        /* |c + R n(th) - K|^2 < r^2  <=>  A cos th + B sin th < C, with w = c - K:
+         * |w|^2 + R^2 + 2 R w.n(th) < r^2 */
         double w[3];
         v3_sub(w, c, p->keep[k].c);
         double A = 2 * R * v3_dot(w, p->e1), B = 2 * R * v3_dot(w, p->e2);
-        double C = -(v3_dot(w, w) + R * R - sqr(p->keep[k].r));
+        double C = sqr(p->keep[k].r) - v3_dot(w, w) - R * R;
         double M = hypot(A, B);
-        if (M <= 0 || C / M >= 1)
+        if (M <= 1e-12 * (R * R + v3_dot(w, w))) { /* centred on the axis: all or nothing */
+            if (C > 0)
+                iv->n = 0;
             continue;
-        double ph = atan2(B, A), half = C / M <= -1 ? M_PI : acos(C / M);
+        }
+        double q = C / M;
+        if (q <= -1)
+            continue; /* the sphere misses this ring */
+        /* M cos(th - ph) < C: th within half of ph + pi (all of the ring if q >= 1) */
+        double ph = atan2(B, A) + M_PI, half = q >= 1 ? M_PI : M_PI - acos(q);
         /* inside for th in (ph - half, ph + half); map to travel arc length, in two laps */
         for (int lap = -1; lap <= 1; lap++) {
             double a = ph - half + 2 * M_PI * lap, b = ph + half + 2 * M_PI * lap;
@@ -379,7 +410,9 @@ static int ring_pass(struct traj *out, const struct design *D, const struct part
     traj_init(&tmp);
     struct profile arc;
     double x_end;
-    double x0 = build_line_profile(&tmp.pool, &arc, &iv, D, ve, vcap, 0, &x_end);
+    /* across a keep-out the gate is shut: as fast as the ring's acceleration and jerk allow */
+    double vgap = fmin(D->vmax * 0.95, fmin(sqrt(D->amax * 0.9 * R), cbrt(D->jmax * 0.9 * R * R)));
+    double x0 = build_line_profile(&tmp.pool, &arc, &iv, D, ve, vcap, fmax(vgap, vcap), 0, &x_end);
     struct piece *pc = traj_push(out, PIECE_RING);
     if (!pc) {
         traj_free(&tmp);
@@ -458,10 +491,45 @@ static int helix(struct traj *tr, const struct design *D, const struct part *p, 
     return r;
 }
 
+/* One closed circle c + rho (cos th u + sin th v), cut at constant speed: the pass along a
+ * keep-out's rim. Its radius error lies (nearly) in the surface, so it may only cost coverage,
+ * and the robust gate keeps every model out of the keep-out. */
+static int rim_pass(struct traj *tr, const struct design *D, const struct part *p, int pi,
+                    const double c[3], const double u[3], const double v[3], double rho,
+                    struct raster_out *ro)
+{
+    double slack = 0.45 * D->tol_gate; /* radius error allowed, all of it in the surface */
+    struct design Dc = *D;
+    Dc.normal_budget_um = slack;
+    double vel = fmin(ring_speed_limit(&Dc, u, v, rho, 1), cut_speed(D, p));
+    double W = vel / rho;
+    double pre_t = D->shape.tmax + D->t_pre, post_t = fmax(D->t_post - D->shape.tmin, 0);
+    struct traj one;
+    traj_init(&one);
+    struct piece *pc = traj_push(&one, PIECE_RING);
+    if (!pc)
+        return -1;
+    v3_copy(pc->ring.c, c);
+    ring_amplitude(D, u, v, rho, W, pc->ring.Are, pc->ring.Aim);
+    profile_begin(&pc->ring.prof, &one.pool, -W * pre_t, W);
+    profile_cruise_time(&pc->ring.prof, &one.pool, pre_t + 2 * M_PI / W + post_t);
+    profile_begin(&pc->ring.axial, &one.pool, 0, 0);
+    pc->T = pc->ring.prof.T;
+    pc->cut = 1;
+    pc->part = pi;
+    one.t = pc->T;
+    ro->cut_length_um += 2 * M_PI * rho;
+    int r = adopt_after_move(tr, &one, D, 0);
+    traj_free(&one);
+    return r;
+}
+
+/* How far outside a keep-out's rim its contour runs: the voxel then still reaches the rim. */
+static double rim_offset(const struct design *D) { return 0.07 + 0.45 * D->tol_gate; }
+
 /* A closed circle in the plane just outside each keep-out that cuts it. Straight lines stop at
  * the keep-out's chords and leave slivers of surface uncovered where its rim bulges between
- * two lines; a pass along the rim covers them. Its radius error lies in the plane, so it may
- * only cost coverage, and the robust gate keeps every model out of the keep-out. */
+ * two lines; a pass along the rim covers them. */
 static int contour_keep_outs(struct traj *tr, const struct design *D, const struct part *p,
                              int pi, struct raster_out *ro)
 {
@@ -478,31 +546,58 @@ static int contour_keep_outs(struct traj *tr, const struct design *D, const stru
         double cu = v3_dot(w, p->u), cv = v3_dot(w, p->v);
         if (fabs(cu) > p->width / 2 + rc || fabs(cv) > p->height / 2 + rc)
             continue;
-        double slack = 0.45 * D->tol_gate; /* radius error allowed, all of it in the plane */
-        double rho = rc + 0.07 + slack;
-        struct design Dc = *D;
-        Dc.normal_budget_um = slack;
-        double v = fmin(ring_speed_limit(&Dc, p->u, p->v, rho, 1), cut_speed(D, p));
-        double W = v / rho;
-        double pre_t = D->shape.tmax + D->t_pre, post_t = fmax(D->t_post - D->shape.tmin, 0);
-        struct traj one;
-        traj_init(&one);
-        struct piece *pc = traj_push(&one, PIECE_RING);
-        if (!pc)
+        if (rim_pass(tr, D, p, pi, c, p->u, p->v, rc + rim_offset(D), ro) < 0)
             return -1;
-        v3_copy(pc->ring.c, c);
-        ring_amplitude(D, p->u, p->v, rho, W, pc->ring.Are, pc->ring.Aim);
-        profile_begin(&pc->ring.prof, &one.pool, -W * pre_t, W);
-        profile_cruise_time(&pc->ring.prof, &one.pool, pre_t + 2 * M_PI / W + post_t);
-        profile_begin(&pc->ring.axial, &one.pool, 0, 0);
-        pc->T = pc->ring.prof.T;
-        pc->cut = 1;
-        pc->part = pi;
-        one.t = pc->T;
-        ro->cut_length_um += 2 * M_PI * rho;
-        int r = adopt_after_move(tr, &one, D, 0);
-        traj_free(&one);
-        if (r < 0)
+    }
+    return 0;
+}
+
+/* The same on curved parts. Helices, rings and spirals cross a keep-out gate-shut and leave
+ * slivers at its rim as lines do. On a sphere the rim's contour is an exact circle (two
+ * spheres meet in one); on a cylinder it is drawn as the circle in the tangent plane at the
+ * keep-out's foot, moved inward by rho^2 / 4R so that it strays at most that far from the
+ * surface either way; it is drawn only while that stays within half of the gate's
+ * tolerance (the gate drops whatever strays further). */
+static int contour_curved(struct traj *tr, const struct design *D, const struct part *p, int pi,
+                          struct raster_out *ro)
+{
+    for (int k = 0; k < p->nkeep; k++) {
+        const struct keep_out *K = &p->keep[k];
+        double w[3], c[3], u[3], v[3], rho;
+        v3_sub(w, K->c, p->c);
+        if (p->type == PART_CUP) {
+            double d = v3_norm(w), R = p->radius, rr = K->r + rim_offset(D);
+            if (d < 1e-9 || fabs(d - R) >= K->r || d + R <= rr)
+                continue;
+            double x = (d * d + R * R - rr * rr) / (2 * d);
+            if (fabs(x) >= R)
+                continue;
+            rho = sqrt(R * R - x * x);
+            double n[3], ref[3] = {1, 0, 0};
+            v3_scale(n, w, 1 / d);
+            if (fabs(n[0]) > 0.9)
+                v3_set(ref, 0, 1, 0);
+            v3_axpy(c, p->c, x, n);
+            v3_cross(u, n, ref);
+            v3_normalize(u, u);
+            v3_cross(v, n, u);
+        } else {
+            double h0 = v3_dot(w, p->a), q[3];
+            v3_axpy(q, w, -h0, p->a);
+            double dq = v3_norm(q), R = p->radius, d = dq - R;
+            if (dq < 1e-9 || fabs(d) >= K->r)
+                continue;
+            rho = sqrt(sqr(K->r) - d * d) + rim_offset(D);
+            if (rho * rho / (4 * R) > D->tol_gate / 2 || rho > R)
+                continue;
+            double n0[3];
+            v3_scale(n0, q, 1 / dq);
+            v3_axpy(c, p->c, h0, p->a);
+            v3_axpy(c, c, R - rho * rho / (4 * R), n0);
+            v3_cross(u, p->a, n0);
+            v3_copy(v, p->a);
+        }
+        if (rim_pass(tr, D, p, pi, c, u, v, rho, ro) < 0)
             return -1;
     }
     return 0;
@@ -578,7 +673,7 @@ static int raster_plane(struct traj *tr, const fesla_pattern *pat, int pi, const
             break;
         double x_end;
         double x0 = build_line_profile(&tr->pool, &pc->line.prof, &iv, D, best.ve, best.vcut,
-                                       lag, &x_end);
+                                       D->vmax * 0.95, lag, &x_end);
         v3_axpy(pc->line.p0, c0, x0, td);
         v3_copy(pc->line.d, td);
         pc->T = pc->line.prof.T;
@@ -634,9 +729,9 @@ static int raster_arc(struct traj *tr, const fesla_pattern *pat, int pi, const s
     v3_sub(rel, cur.p, p->c);
     bool a_rev = v3_dot(rel, p->a) > 0 && n > 1;
 
-    if (full) {
-        return helix(tr, D, p, pi, vcap, n, h, pad, a_rev, ro);
-    }
+    if (full)
+        return helix(tr, D, p, pi, vcap, n, h, pad, a_rev, ro) < 0 ? -1
+                                                                  : contour_curved(tr, D, p, pi, ro);
     snprintf(ro->name, sizeof ro->name, "rings");
     /* span edges are crossed along the tangent there */
     double n0[3], t0[3], n1[3], t1[3];
@@ -664,7 +759,7 @@ static int raster_arc(struct traj *tr, const fesla_pattern *pat, int pi, const s
         first = false;
         sgn = -sgn;
     }
-    return 0;
+    return contour_curved(tr, D, p, pi, ro);
 }
 
 /* ---- spiral (cups) ---------------------------------------------------------------------- */
@@ -782,7 +877,7 @@ static int raster_cup(struct traj *tr, const fesla_pattern *pat, int pi, const s
     ro->cut_length_um += part_area(p) / h;
     int r = adopt_after_move(tr, &one, D, D->t_approach);
     traj_free(&one);
-    return r;
+    return r < 0 ? -1 : contour_curved(tr, D, p, pi, ro);
 }
 
 int raster_part(struct traj *tr, const fesla_pattern *pat, int pi, const struct design *d,

@@ -20,8 +20,9 @@
 /* Diagonal stages replayed besides nominal: the ones whose lag is farthest from the middle.
  * The gate already holds every sampled stage within tolerance; coverage differs between
  * stages mostly by how far they move pulses along the path, which these bound. */
-#define VERIFY_DIAGONAL 2
+#define VERIFY_DIAGONAL 4
 #define VERIFY_POINTS 5000.0
+#define VERIFY_MARGIN(s) ((s) == 0 ? 0.0005 : 0.002)
 
 struct verify {
     const fesla_pattern *pat;
@@ -54,8 +55,8 @@ static void add_stage(struct verify *v, int x, int y, int z, const char *label)
     snprintf(v->label[s], sizeof v->label[s], "%s", label);
 }
 
-/* Nominal, then the VERIFY_DIAGONAL members whose lag is farthest from the middle (corners),
- * then the two cross corners that shear the path most: x and y lagging most while z
+/* Nominal, the least damped slowest member, then the members whose lag is farthest from the
+ * middle (corners), VERIFY_DIAGONAL in all, then the two cross corners that shear the path most: x and y lagging most while z
  * leads most, and the other way round. */
 static void choose_stages(struct verify *v, const struct family *fam)
 {
@@ -72,6 +73,16 @@ static void choose_stages(struct verify *v, const struct family *fam)
         mid[k] = (lag(fam, lo[k], k) + lag(fam, hi[k], k)) / 2;
     }
     bool used[MAX_FAMILY] = {true};
+    /* the least damped, slowest stage rings longest after every turn: always replayed */
+    int ring = 0;
+    for (int m = 1; m < fam->n; m++)
+        if (fam->m[m].ax[0].zeta * fam->m[m].ax[0].f_hz <
+            fam->m[ring].ax[0].zeta * fam->m[ring].ax[0].f_hz)
+            ring = m;
+    if (ring) {
+        used[ring] = true;
+        add_stage(v, ring, ring, ring, fam->m[ring].label);
+    }
     for (int it = 1; it < fam->n && v->nstage < 1 + VERIFY_DIAGONAL; it++) {
         int best = -1;
         double bs = -1;
@@ -103,7 +114,7 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
     v->pat = pat;
     choose_stages(v, fam);
     /* Surface points on a jittered grid: about VERIFY_POINTS of them, never coarser than
-     * half a voxel radius nor finer than a quarter (small surfaces are sampled as finely as
+     * half a voxel radius nor finer than 0.05 um (small surfaces are sampled as finely as
      * the judge does). Jittered (one point at a fixed random place per cell), a coarse grid
      * still measures a hole thinner than its step at its true share: the standard error of
      * the share is below 0.1 % from 5000 points on. Marking costs grow as 1 / step^2. */
@@ -112,7 +123,7 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
         a = fmin(a, pat->parts[i].lateral_um / 2);
         area += part_area(&pat->parts[i]);
     }
-    double g = clampd(sqrt(area / VERIFY_POINTS), 0.25 * a, 0.5 * a);
+    double g = clampd(sqrt(area / VERIFY_POINTS), fmin(0.25 * a, 0.05), 0.5 * a);
     v->cov = coverage_new_sampled(pat, g, 250000, true);
     if (!v->cov) {
         free(v);
@@ -170,7 +181,9 @@ int verify_result(const struct verify *v, fesla_box_result *r, double *part_cov,
     for (int i = 0; i < pat->nparts; i++)
         part_cov[i] = 1;
     for (int s = 0; s < v->nstage; s++) {
-        double need = s == 0 ? FESLA_COVERAGE_NOMINAL : FESLA_COVERAGE_BOX;
+        /* the guarantee plus a margin for the sampled estimate (an independent judge samples
+         * the surface otherwise and may see 0.1 % less) */
+        double need = (s == 0 ? FESLA_COVERAGE_NOMINAL : FESLA_COVERAGE_BOX) + VERIFY_MARGIN(s);
         for (int i = 0; i < pat->nparts; i++) {
             double c = coverage_part_value(v->cov, s, i);
             part_cov[i] = fmin(part_cov[i], c);
@@ -198,7 +211,7 @@ int verify_result(const struct verify *v, fesla_box_result *r, double *part_cov,
     if (v->pulses == 0 || worst_short > 0) {
         double c = coverage_part_value(v->cov, ws, wp);
         snprintf(val, sizeof val, "coverage %.4f < %.4g", c,
-                 ws == 0 ? FESLA_COVERAGE_NOMINAL : FESLA_COVERAGE_BOX);
+                 (ws == 0 ? FESLA_COVERAGE_NOMINAL : FESLA_COVERAGE_BOX) + VERIFY_MARGIN(ws));
         fesla__error(err, part_name(p, name, sizeof name), val,
                      "cannot be covered within tolerance: coverage %.3g on model %s", c,
                      v->label[ws]);

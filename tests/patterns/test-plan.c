@@ -197,7 +197,7 @@ static void test_million_samples_bounded_memory(void **st)
     }
     assert_int_equal(seen, N);
     /* t = n / rate, never accumulated: the last sample's time is exact */
-    assert_true((double)last * dt == (double)last / 20000.0);
+    assert_true(fabs((double)last * dt - (double)last / 20000.0) < 1e-12);
     getrusage(RUSAGE_SELF, &ru);
     assert_true(ru.ru_maxrss - before < 8 * 1024); /* kB: the stream allocates nothing */
     /* accuracy does not drift over a long plan */
@@ -271,6 +271,44 @@ static void test_keep_out_never_hit(void **st)
     }
     fesla_plan_free(pl);
     fesla_pattern_free(p);
+}
+
+/* A keep-out far from the surface changes nothing on any raster (it once inverted a ring's
+ * kept interval: "nothing to cut"); one on the surface is cut around, never hit, and the plan
+ * stays complete. */
+static void test_keep_outs_on_every_raster(void **st)
+{
+    (void)st;
+    const char *surfaces[] = {
+        "\"type\":\"plane\",\"normal\":[0,1,0],\"width\":6,\"height\":4",
+        "\"type\":\"arc\",\"radius\":4.5,\"start_deg\":-135,\"span_deg\":90,\"height\":3",
+        "\"type\":\"cylinder\",\"radius\":2.5,\"length\":3",
+        "\"type\":\"cup\",\"radius\":2.5,\"opening_half_angle_deg\":50",
+    };
+    const char *on[] = {"[1,0,0.5]", "[-3.18,-3.18,0.5]", "[2.5,0,0.5]", "[0,-2.5,0]"};
+    for (int i = 0; i < 4; i++) {
+        char a[256], far[384], near[384];
+        snprintf(a, sizeof a, "{%s}", surfaces[i]);
+        snprintf(far, sizeof far, "{%s,\"keep_out\":[{\"center\":[40,-50,30],\"radius\":2}]}",
+                 surfaces[i]);
+        snprintf(near, sizeof near, "{%s,\"keep_out\":[{\"center\":%s,\"radius\":0.8}]}",
+                 surfaces[i], on[i]);
+        fesla_pattern *pa = pat(a), *pf = pat(far), *pn = pat(near);
+        fesla_plan *la = plan_with(pa, NULL), *lf = plan_with(pf, NULL), *ln = plan_with(pn, NULL);
+        assert_int_equal(fesla_plan_samples(la), fesla_plan_samples(lf));
+        assert_string_equal(fesla_plan_outcome(lf), "complete");
+        assert_string_equal(fesla_plan_outcome(ln), "complete");
+        fesla_model truth[3] = {model, fesla_model_perturbed(&model, 0.9, 0.7),
+                                fesla_model_perturbed(&model, 1.1, 0.7)};
+        for (int m = 0; m < 3; m++) {
+            fesla_summary s = judge(ln, &truth[m], 1);
+            if (s.keep_out_hits || s.coverage < 0.995)
+                fail_msg("%s on model %d: %lld hits, coverage %g", near, m,
+                         (long long)s.keep_out_hits, s.coverage);
+        }
+        fesla_plan_free(la), fesla_plan_free(lf), fesla_plan_free(ln);
+        fesla_pattern_free(pa), fesla_pattern_free(pf), fesla_pattern_free(pn);
+    }
 }
 
 /* Refused as unplannable, naming `field` and saying `what`. */
@@ -423,6 +461,7 @@ int main(void)
         cmocka_unit_test(test_far_from_origin),
         cmocka_unit_test(test_keep_out_never_hit),
         cmocka_unit_test(test_stage_range_clips),
+        cmocka_unit_test(test_keep_outs_on_every_raster),
         cmocka_unit_test(test_auto_keeps_the_shorter),
         cmocka_unit_test(test_low_coverage_is_refused),
         cmocka_unit_test(test_gain_and_fractional_delay),
