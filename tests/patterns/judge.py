@@ -113,15 +113,21 @@ class Surface:
         rim = np.hypot(along - self.r * math.cos(self.alpha), perp - self.r * math.sin(self.alpha))
         return np.where(beta >= self.alpha, on, rim)
 
-    def samples(self, g=0.05):
+    def samples(self, g=0.05, keep=None):
+        """Surface points on a g grid (at least one across any extent), minus the keep-outs
+        (this part's, or `keep`: every keep-out of the pattern, since no pulse may land in
+        any of them)."""
+        def grid(lo, hi):
+            n = max(1, int(math.ceil((hi - lo) / g - 1e-9)))
+            return lo + (np.arange(n) + 0.5) * (hi - lo) / n
         if self.type == "plane":
-            uu = np.arange(-self.w / 2 + g / 2, self.w / 2, g)
-            vv = np.arange(-self.h / 2 + g / 2, self.h / 2, g)
+            uu = grid(-self.w / 2, self.w / 2)
+            vv = grid(-self.h / 2, self.h / 2)
             U, V = np.meshgrid(uu, vv)
             pts = self.c + U.reshape(-1, 1) * self.u + V.reshape(-1, 1) * self.v
         elif self.type in ("arc", "cylinder"):
-            th = self.start + np.arange(g / 2, self.span * self.r, g) / self.r
-            hh = np.arange(-self.len / 2 + g / 2, self.len / 2, g)
+            th = self.start + grid(0, self.span * self.r) / self.r
+            hh = grid(-self.len / 2, self.len / 2)
             T, H = np.meshgrid(th, hh)
             T, H = T.reshape(-1, 1), H.reshape(-1, 1)
             pts = self.c + self.r * (np.cos(T) * self.e1 + np.sin(T) * self.e2) + H * self.a
@@ -139,7 +145,7 @@ class Surface:
                         + math.sin(th) * (np.cos(ph)[:, None] * f1 + np.sin(ph)[:, None] * f2))
                 out.append(self.c + self.r * ring)
             pts = np.concatenate(out)
-        for kc, kr in self.keep:
+        for kc, kr in (self.keep if keep is None else keep):
             pts = pts[np.linalg.norm(pts - kc, axis=1) >= kr]
         return pts
 
@@ -223,13 +229,42 @@ def simulate_rk4(u, f, zeta, sub=8, delay=1):
     return out
 
 
-def judge(pattern, rows, f_scale=1.0, zeta_scale=1.0, model=P545, tol=None):
+CORNERS = [(0.9, 0.7), (0.9, 1.0), (1.1, 0.7), (1.1, 1.0)]  # p545's box: f +-10 %, zeta -30 %..0
+
+
+def corners(which="ci"):
+    """Stages of p545's box as (label, f scale per axis, zeta scale per axis). x and y move
+    together (one flexure), z on its own. "ci": nominal, the 4 corners on every axis at once
+    and the 2 cross corners that shear the path most; "all": nominal, all 16 combinations of
+    an (x, y) corner with a z corner, and the centre."""
+    def name(fz):
+        f, z = fz
+        parts = (["f%+d%%" % round((f - 1) * 100)] if f != 1 else []) + \
+                (["zeta%+d%%" % round((z - 1) * 100)] if z != 1 else [])
+        return ",".join(parts) or "nominal"
+    out = [("nominal", [1.0] * 3, [1.0] * 3)]
+    if which == "all":
+        pairs = [(a, b) for a in CORNERS for b in CORNERS] + [((1.0, 0.85), (1.0, 0.85))]
+    else:
+        pairs = [(c, c) for c in CORNERS] + [((0.9, 1.0), (1.1, 0.7)), ((1.1, 0.7), (0.9, 1.0))]
+    for xy, z in pairs:
+        label = name(xy) if xy == z else "xy %s, z %s" % (name(xy), name(z))
+        out.append((label, [xy[0], xy[0], z[0]], [xy[1], xy[1], z[1]]))
+    return out
+
+
+def judge(pattern, rows, f_scale=1.0, zeta_scale=1.0, model=P545, tol=None, f_axes=None,
+          zeta_axes=None):
+    """Replay the plan's rows through the stage; f_axes / zeta_axes (scales per axis) override
+    the common f_scale / zeta_scale."""
     u = rows[:, 1:4]
     gate = rows[:, 4] > 0.5
     shutter = rows[:, 5] > 0.5
     n = len(rows)
-    f = [x * f_scale for x in model["f"]]
-    z = [x * zeta_scale for x in model["zeta"]]
+    fs = f_axes or [f_scale] * 3
+    zs = zeta_axes or [zeta_scale] * 3
+    f = [x * k for x, k in zip(model["f"], fs)]
+    z = [x * k for x, k in zip(model["zeta"], zs)]
     sub = fine_steps()
     act = simulate(u, f, z, sub)
     kmax = int(math.floor((n / RATE) * REP))
@@ -253,8 +288,9 @@ def judge(pattern, rows, f_scale=1.0, zeta_scale=1.0, model=P545, tol=None):
             in_keep += int(np.sum(np.linalg.norm(pulses - kc, axis=1) < kr)) if len(pulses) else 0
     # coverage: surface points inside at least one delivered voxel (ellipsoid, z optical axis)
     covs = []
+    every_keep = [k for s in surfs for k in s.keep]
     for s in surfs:
-        pts = s.samples()
+        pts = s.samples(keep=every_keep)
         if len(pulses) == 0 or len(pts) == 0:
             covs.append((0, len(pts)))
             continue

@@ -18,6 +18,24 @@ foreach p : ['arc_above_Tp', 'arc_front_Tm', 'cup_open_posterior', 'cup_open_tra
   test('judge-' + p, python, args: [judge_test, examples_dir / p + '.json'],
     suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 600)
 endforeach
+# generated patterns: each refused by name or judged complete at the box's corners (#11), and
+# the failures found so far, shrunk, as regression cases
+generate = files('generate.py')
+foreach seed : ['1', '2', '3']
+  test('generated-' + seed, python, args: [generate, '--count', '100', '--seed', seed],
+    suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 1800)
+endforeach
+regressions = files(
+    'regressions/arc_keep_out_far_and_on.json',
+    'regressions/arc_thinner_than_grid.json',
+    'regressions/cylinder_keep_out_rim.json',
+    'regressions/marginal_arc.json',
+    'regressions/multi_own_spots.json',
+    'regressions/plane_flat_jerk.json',
+    'regressions/plane_keep_out_slivers.json',
+    'regressions/plane_narrow_oblique.json')
+test('regressions', python, args: [generate, '--case', regressions],
+  suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 600)
 test('judge-orientations', python, args: [judge_test, '--orientations'],
   suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 600)
 # stage identification (patterns/fesla-identify.h): fits on stages the fit has never seen
