@@ -109,7 +109,7 @@ struct part {
 };
 
 struct fesla_pattern {
-    int nparts;
+    int nparts, cap;
     struct part *parts;
     char *json;
 };

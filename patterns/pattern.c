@@ -14,6 +14,15 @@
 #include <string.h>
 
 #define MAX_LEN_UM 1e4 /* no stage moves 1 cm; anything larger is a typo */
+/* The smallest extent of a surface the planner cuts as that surface: half a nanometre, half
+ * the stage sensor's noise, where a size stops being a position anyone can command. A
+ * "surface" below it in any direction (a radius of 1e-9 um, a span of 1e-12 degrees) is a
+ * typo or a test of the planner, not a cut: refused by name (docs/patterns.md). Above it a
+ * thin surface is cut as the line of pulses it is (a 0.1 degree arc of 0.5 um radius). */
+#define MIN_FEATURE_UM 5e-4
+/* Parts of one multi: beyond, the plan could not even visit each of them within any budget
+ * the options allow (a settled approach costs milliseconds). */
+#define MAX_PARTS 10000
 
 void fesla__error(fesla_error *e, const char *field, const char *value, const char *fmt, ...)
 {
@@ -50,7 +59,7 @@ static void path_join(char *out, size_t n, const char *base, const char *key)
     size_t lb = strnlen(base, n - 1);
     memcpy(out, base, lb);
     size_t k = lb;
-    if (lb && key[0] != '[' && k + 1 < n)
+    if (lb && key[0] && key[0] != '[' && k + 1 < n)
         out[k++] = '.';
     size_t lk = strnlen(key, n - 1 - k);
     memcpy(out + k, key, lk);
@@ -237,12 +246,44 @@ static int angle_frame(struct ctx *c, const char *key, const json_t *jv, const d
 
 static int add_part(fesla_pattern *pat, const struct part *p)
 {
-    struct part *np = realloc(pat->parts, (pat->nparts + 1) * sizeof *np);
-    if (!np)
-        return -1;
-    pat->parts = np;
+    if (pat->nparts == pat->cap) { /* doubling: 1e5 parts must not cost 1e5 copies each */
+        int cap = pat->cap ? 2 * pat->cap : 8;
+        struct part *np = realloc(pat->parts, (size_t)cap * sizeof *np);
+        if (!np)
+            return -1;
+        pat->parts = np;
+        pat->cap = cap;
+    }
     pat->parts[pat->nparts++] = *p;
     return 0;
+}
+
+/* Every extent of the surface at least MIN_FEATURE_UM. */
+static int resolvable(struct ctx *c, const json_t *obj, const struct part *p)
+{
+    const char *key = NULL;
+    switch (p->type) {
+    case PART_PLANE:
+        key = p->width < MIN_FEATURE_UM ? "width" : p->height < MIN_FEATURE_UM ? "height" : NULL;
+        break;
+    case PART_ARC:
+    case PART_CYLINDER:
+        key = p->radius < MIN_FEATURE_UM                                    ? "radius"
+              : p->length < MIN_FEATURE_UM                                  ? (p->type == PART_ARC ? "height" : "length")
+              : p->radius * p->span < MIN_FEATURE_UM && p->type == PART_ARC ? "span_deg"
+                                                                            : NULL;
+        break;
+    case PART_CUP:
+        key = p->radius < MIN_FEATURE_UM                                ? "radius"
+              : (M_PI - p->half_angle) * p->radius < MIN_FEATURE_UM ? "opening_half_angle_deg"
+                                                                        : NULL;
+        break;
+    }
+    if (!key)
+        return 0;
+    return fail(c, key, json_object_get(obj, key),
+                "makes the surface smaller than %g um across, the smallest the planner cuts "
+                "as a surface", MIN_FEATURE_UM);
 }
 
 static int parse_node(struct ctx *c, const json_t *obj, struct common inherit, fesla_pattern *pat,
@@ -347,6 +388,11 @@ static int parse_surface(struct ctx *c, const json_t *obj, const char *type, str
                     "must be one of plane, arc, cylinder, cup, multi");
     }
 
+    if (resolvable(c, obj, &p))
+        return -1;
+    if (pat->nparts >= MAX_PARTS)
+        return fail(c, "", NULL, "is one surface more than the %d a pattern may have",
+                    MAX_PARTS);
     if (cm->nkeep) {
         p.keep = malloc(cm->nkeep * sizeof *p.keep);
         if (!p.keep)
@@ -394,6 +440,13 @@ static int parse_node(struct ctx *c, const json_t *obj, struct common inherit, f
             rc = fail(c, "parts", NULL, "is required");
         else if (!json_is_array(parts) || json_array_size(parts) == 0)
             rc = fail(c, "parts", parts, "must be a non-empty array of patterns");
+        else if (json_array_size(parts) > MAX_PARTS) {
+            char n[48], field[96];
+            snprintf(n, sizeof n, "%zu parts", json_array_size(parts));
+            path_join(field, sizeof field, c->path, "parts");
+            fesla__error(c->err, field, n, "a pattern may have at most %d surfaces", MAX_PARTS);
+            rc = -1;
+        }
         for (size_t i = 0; !rc && i < json_array_size(parts); i++) {
             struct ctx cc = *c;
             char idx[40];

@@ -237,8 +237,8 @@ static int build(fesla_plan *P, fesla_error *err)
 
     /* budget before any work: a plan that cannot fit is refused with its size */
     double tmin = 0;
-    for (int i = 0; i < pat->nparts; i++)
-        tmin += part_time_bound(&pat->parts[i], P->opt.rep_rate_hz);
+    for (int i = 0; i < pat->nparts; i++) /* the surface at full speed, and a settled approach */
+        tmin += part_time_bound(&pat->parts[i], P->opt.rep_rate_hz) + fmax(P->D.t_approach, 1e-3);
     if (tmin > P->opt.max_duration_s) {
         char v[48];
         snprintf(v, sizeof v, "at least %.3g s", tmin);

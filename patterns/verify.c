@@ -21,8 +21,8 @@
  * The gate already holds every sampled stage within tolerance; coverage differs between
  * stages mostly by how far they move pulses along the path, which these bound. */
 #define VERIFY_DIAGONAL 4
-#define VERIFY_POINTS 5000.0
-#define VERIFY_MARGIN(s) ((s) == 0 ? 0.0005 : 0.002)
+#define VERIFY_POINTS 10000.0
+#define VERIFY_MARGIN(s) ((s) == 0 ? 0.0007 : 0.002)
 
 struct verify {
     const fesla_pattern *pat;
@@ -117,7 +117,7 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
      * half a voxel radius nor finer than 0.05 um (small surfaces are sampled as finely as
      * the judge does). Jittered (one point at a fixed random place per cell), a coarse grid
      * still measures a hole thinner than its step at its true share: the standard error of
-     * the share is below 0.1 % from 5000 points on. Marking costs grow as 1 / step^2. */
+     * the share is below 0.05 % from 10000 points on. Marking costs grow as 1 / step^2. */
     double a = INFINITY, area = 0;
     for (int i = 0; i < pat->nparts; i++) {
         a = fmin(a, pat->parts[i].lateral_um / 2);

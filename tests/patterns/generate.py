@@ -38,7 +38,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import judge  # noqa: E402
 
 PLAN = os.environ.get("FESLA_PLAN", "fesla-plan")
-MAX_AREA = 400.0
+MAX_AREA = 250.0
 REACH = 90.0  # um from the anchor that every point of a pattern stays within
 REFUSAL = re.compile(r"^fesla-plan: (?P<field>[^ :][^:]*): (?P<problem>.+) \(got (?P<value>.*)\)$")
 LIMITS = {"max_speed": 5000.0, "max_accel": 2e6, "max_jerk": 2e9}

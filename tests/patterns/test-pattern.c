@@ -132,10 +132,51 @@ static void test_multi_flattens_and_inherits(void **st)
     fesla_pattern_free(p);
 }
 
+/* A multi of more surfaces than any plan could visit is refused by name before its parts are
+ * read; one of 10^4 parses (parts grow by doubling, not one realloc each). */
+static void test_huge_multis(void **st)
+{
+    (void)st;
+    const char *part = "{\"type\":\"plane\",\"normal\":[1,0,0],\"width\":1,\"height\":1},";
+    for (int n = 10000; n <= 100000; n += 90000) {
+        size_t lp = strlen(part), len = lp * (size_t)n + 64;
+        char *json = malloc(len);
+        if (!json)
+            fail();
+        const char *head = "{\"type\":\"multi\",\"parts\":[";
+        size_t k = strlen(head);
+        memcpy(json, head, k);
+        for (int i = 0; i < n; i++, k += lp)
+            memcpy(json + k, part, lp);
+        memcpy(json + k - 1, "]}", 3);
+        fesla_error e;
+        fesla_pattern *p = parse(json, &e);
+        if (n == 10000) {
+            assert_non_null(p);
+            assert_int_equal(fesla_pattern_parts(p), 10000);
+        } else {
+            assert_null(p);
+            assert_string_equal(e.field, "parts");
+            assert_non_null(strstr(e.value, "100000"));
+        }
+        fesla_pattern_free(p);
+        free(json);
+    }
+}
+
 static void test_degenerate_inputs(void **st)
 {
     (void)st;
     refused("not json", "(json)", "line 1");
+    /* below the 0.5 nm any size of a surface must have */
+    refused("{\"type\":\"arc\",\"radius\":1e-9,\"start_deg\":0,\"span_deg\":90,\"height\":1}",
+            "radius", "1e-9");
+    refused("{\"type\":\"arc\",\"radius\":2,\"start_deg\":0,\"span_deg\":1e-12,\"height\":1}",
+            "span_deg", "1e-12");
+    refused("{\"type\":\"plane\",\"normal\":[1,0,0],\"width\":0.0001,\"height\":1}", "width",
+            "0.0001");
+    refused("{\"type\":\"multi\",\"parts\":[{\"type\":\"cylinder\",\"radius\":1,"
+            "\"length\":0.0004}]}", "parts[0].length", "0.0004");
     refused("[1,2]", "pattern", "[1,2]");
     refused("{}", "type", NULL);
     refused("{\"type\":7}", "type", "7");
@@ -192,6 +233,7 @@ int main(void)
         cmocka_unit_test(test_shared_patterns_parse),
         cmocka_unit_test(test_multi_flattens_and_inherits),
         cmocka_unit_test(test_degenerate_inputs),
+        cmocka_unit_test(test_huge_multis),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
