@@ -113,9 +113,9 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
         return NULL;
     v->pat = pat;
     choose_stages(v, fam);
-    /* Surface points on a jittered grid: about VERIFY_POINTS of them, never coarser than
-     * half a voxel radius nor finer than 0.05 um (small surfaces are sampled as finely as
-     * the judge does). Jittered (one point at a fixed random place per cell), a coarse grid
+    /* Surface points on a jittered grid: at least VERIFY_POINTS of them (small and thin
+     * surfaces are sampled finely: a sliver at a keep-out's rim is then resolved), and never
+     * coarser than half a voxel radius. Jittered (one point at a fixed random place per cell), a coarse grid
      * still measures a hole thinner than its step at its true share: the standard error of
      * the share is below 0.05 % from 10000 points on. Marking costs grow as 1 / step^2. */
     double a = INFINITY, area = 0;
@@ -123,7 +123,7 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
         a = fmin(a, pat->parts[i].lateral_um / 2);
         area += part_area(&pat->parts[i]);
     }
-    double g = clampd(sqrt(area / VERIFY_POINTS), fmin(0.25 * a, 0.05), 0.5 * a);
+    double g = fmin(sqrt(area / VERIFY_POINTS), 0.5 * a);
     v->cov = coverage_new_sampled(pat, g, 250000, true);
     if (!v->cov) {
         free(v);

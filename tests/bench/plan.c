@@ -2,10 +2,11 @@
  *
  *   plan [--repeats N] [--sweep] [--shaper KIND] [--json] PATTERN.json...
  *
- * For every pattern: planning CPU time (p50/p99 over repeats: building the plan and producing
- * every sample with its robust gate), the plan's duration and pulses, and placement p99 and
- * coverage of the delivered pulses on the nominal stage and on stages whose frequency is 10 %
- * low/high or whose damping is 30 % low. --sweep adds the run-time-against-error table: the
+ * For every pattern: planning CPU time (p50/p99 over repeats: building the plan, verifying it
+ * over the model's box and producing every sample with its robust gate), the plan's duration
+ * and pulses, and placement p99 and coverage of the delivered pulses on the nominal stage and
+ * at every corner of the box (x and y at one corner of f x zeta, z at any: 16, and the
+ * centre): the largest p99, and the corner with the lowest coverage. --sweep adds the run-time-against-error table: the
  * speed knob from 0.5 to 2 (1 = the planner's robust choice) against duration and worst-case
  * p99/coverage. Prints a table, and with --json one JSON object per line.
  * Never a timed test: run it, read the numbers (tests/bench/README.md).
@@ -55,22 +56,44 @@ static const char *base(const char *p)
     return s ? s + 1 : p;
 }
 
+/* Nominal, then every corner of the model's box in f and zeta: the lateral axes x and y at one
+ * corner of theirs, z at any corner of its own (4 x 4), and the box's centre. */
+#define NSTAGES 18
 struct judged {
-    fesla_summary s[4];
+    fesla_summary s[NSTAGES];
+    char name[NSTAGES][48];
+    int worst; /* the stage with the lowest coverage (the largest p99 on a tie) */
 };
-
-static const char *MODEL_NAMES[4] = {"nominal", "f-10%", "f+10%", "zeta-30%"};
 
 static int judge(fesla_plan *plan, const fesla_model *m, struct judged *j)
 {
-    fesla_model models[4] = {*m, fesla_model_perturbed(m, 0.9, 1), fesla_model_perturbed(m, 1.1, 1),
-                             fesla_model_perturbed(m, 1, 0.7)};
+    fesla_model models[NSTAGES];
+    models[0] = *m;
+    snprintf(j->name[0], sizeof j->name[0], "nominal");
+    static const char *corner[4] = {"f-z-", "f-z+", "f+z-", "f+z+"};
+    for (int c = 0; c < 16; c++) {
+        double where[3][4] = {{0}};
+        for (int k = 0; k < 3; k++) {
+            int cc = k < 2 ? c / 4 : c % 4; /* x and y together, z on its own */
+            where[k][0] = cc >> 1, where[k][1] = cc & 1, where[k][2] = where[k][3] = 0.5;
+        }
+        models[1 + c] = fesla_model_box_point(m, where);
+        snprintf(j->name[1 + c], sizeof j->name[0], "xy %s z %s", corner[c / 4], corner[c % 4]);
+    }
+    double mid[3][4] = {{0.5, 0.5, 0.5, 0.5}, {0.5, 0.5, 0.5, 0.5}, {0.5, 0.5, 0.5, 0.5}};
+    models[17] = fesla_model_box_point(m, mid);
+    snprintf(j->name[17], sizeof j->name[0], "centre");
     fesla_error e;
-    for (int i = 0; i < 4; i++)
+    j->worst = 0;
+    for (int i = 0; i < NSTAGES; i++) {
         if (fesla_plan_evaluate(plan, &models[i], 1, &j->s[i], &e)) {
             fprintf(stderr, "evaluate: %s: %s\n", e.field, e.problem);
             return -1;
         }
+        const fesla_summary *a = &j->s[i], *w = &j->s[j->worst];
+        if (a->coverage < w->coverage || (a->coverage == w->coverage && a->err_p99_um > w->err_p99_um))
+            j->worst = i;
+    }
     return 0;
 }
 
@@ -105,9 +128,9 @@ int main(int argc, char **argv)
     fesla_model model;
     fesla_model_p545(&model);
     static fesla_sample buf[4096];
-    printf("%-24s %7s %7s %6s %6s | %-13s | %-13s | %-13s | %-13s | %5s %5s %5s\n", "pattern",
-           "cpu50ms", "cpu99ms", "dur_ms", "pulses", "nominal p99/cov", "f-10% p99/cov",
-           "f+10% p99/cov", "z-30% p99/cov", "v/vmx", "a/amx", "j/jmx");
+    printf("%-24s %7s %7s %6s %6s | %-13s | %-13s | %-15s %-13s | %5s %5s %5s\n", "pattern",
+           "cpu50ms", "cpu99ms", "dur_ms", "pulses", "nominal p99/cov", "max p99 corner",
+           "worst corner", "p99/cov", "v/vmx", "a/amx", "j/jmx");
     int bad = 0;
     for (int a = first; a < argc; a++) {
         char *text = slurp(argv[a]);
@@ -152,8 +175,12 @@ int main(int argc, char **argv)
             const fesla_summary *n = &j.s[0];
             printf("%-24.24s %7.3f %7.3f %6.1f %6lld |", base(argv[a]), p50, p99,
                    n->duration_s * 1e3, (long long)n->pulses);
-            for (int i = 0; i < 4; i++)
-                printf(" %5.3f %7.4f |", j.s[i].err_p99_um, j.s[i].coverage);
+            double w99 = 0;
+            for (int i = 1; i < NSTAGES; i++)
+                w99 = j.s[i].err_p99_um > w99 ? j.s[i].err_p99_um : w99;
+            const fesla_summary *w = &j.s[j.worst];
+            printf(" %5.3f %7.4f | %13.3f | %-15s %5.3f %7.4f |", n->err_p99_um, n->coverage, w99,
+                   j.name[j.worst], w->err_p99_um, w->coverage);
             printf(" %5.2f %5.2f %5.2f  %s/%s\n", n->max_speed_um_s / model.v_max_um_s,
                    n->max_accel_um_s2 / model.a_max_um_s2, n->max_jerk_um_s3 / model.j_max_um_s3,
                    fesla_plan_raster(plan), fesla_plan_shaper_name(plan));
@@ -162,10 +189,10 @@ int main(int argc, char **argv)
                        "\"duration_ms\":%.3f,\"pulses\":%lld,\"raster\":\"%s\",\"shaper\":\"%s\"",
                        base(argv[a]), p50, p99, n->duration_s * 1e3, (long long)n->pulses,
                        fesla_plan_raster(plan), fesla_plan_shaper_name(plan));
-                for (int i = 0; i < 4; i++)
+                for (int i = 0; i < NSTAGES; i++)
                     printf(",\"%s\":{\"p99_um\":%.4f,\"max_um\":%.4f,\"coverage\":%.5f,"
                            "\"keep_out_hits\":%lld}",
-                           MODEL_NAMES[i], j.s[i].err_p99_um, j.s[i].err_max_um, j.s[i].coverage,
+                           j.name[i], j.s[i].err_p99_um, j.s[i].err_max_um, j.s[i].coverage,
                            (long long)j.s[i].keep_out_hits);
                 printf(",\"max_speed\":%.1f,\"max_accel\":%.4g,\"max_jerk\":%.4g}\n",
                        n->max_speed_um_s, n->max_accel_um_s2, n->max_jerk_um_s3);
@@ -183,7 +210,7 @@ int main(int argc, char **argv)
                     continue;
                 }
                 double w99 = 0, wcov = 1;
-                for (int i = 0; i < 4; i++) {
+                for (int i = 0; i < NSTAGES; i++) {
                     w99 = j.s[i].err_p99_um > w99 ? j.s[i].err_p99_um : w99;
                     wcov = j.s[i].coverage < wcov ? j.s[i].coverage : wcov;
                 }

@@ -113,6 +113,13 @@ class Surface:
         rim = np.hypot(along - self.r * math.cos(self.alpha), perp - self.r * math.sin(self.alpha))
         return np.where(beta >= self.alpha, on, rim)
 
+    def area(self):
+        if self.type == "plane":
+            return self.w * self.h
+        if self.type in ("arc", "cylinder"):
+            return self.span * self.r * self.len
+        return 2 * math.pi * self.r ** 2 * (1 + math.cos(self.alpha))
+
     def samples(self, g=0.05, keep=None):
         """Surface points on a g grid (at least one across any extent), minus the keep-outs
         (this part's, or `keep`: every keep-out of the pattern, since no pulse may land in
@@ -290,7 +297,9 @@ def judge(pattern, rows, f_scale=1.0, zeta_scale=1.0, model=P545, tol=None, f_ax
     covs = []
     every_keep = [k for s in surfs for k in s.keep]
     for s in surfs:
-        pts = s.samples(keep=every_keep)
+        # 0.05 um, or finer on small surfaces so that one point is never a large share
+        g = min(0.05, math.sqrt(max(s.area(), 1e-12) / 20000))
+        pts = s.samples(g=g, keep=every_keep)
         if len(pulses) == 0 or len(pts) == 0:
             covs.append((0, len(pts)))
             continue

@@ -33,7 +33,8 @@ regressions = files(
     'regressions/multi_own_spots.json',
     'regressions/plane_flat_jerk.json',
     'regressions/plane_keep_out_slivers.json',
-    'regressions/plane_narrow_oblique.json')
+    'regressions/plane_narrow_oblique.json',
+    'regressions/thin_arc_through_keep_out.json')
 test('regressions', python, args: [generate, '--case', regressions],
   suite: 'patterns', env: test_env, depends: fesla_plan, timeout: 600)
 test('judge-orientations', python, args: [judge_test, '--orientations'],
