@@ -188,6 +188,9 @@ typedef struct fesla_plan_options {
     /* 0: a plan that misses the guarantee anywhere in the box is refused (FESLA_ERROR_
      * UNPLANNABLE); 1: it is returned with outcome "partial" and its coverage */
     int allow_partial;
+    /* [1, 4]: passes this much closer together than the voxel needs (1, the default: as far
+     * apart as coverage allows). Plans that miss over the box are retried denser. */
+    double density;
 } fesla_plan_options;
 
 void fesla_plan_options_default(fesla_plan_options *o);

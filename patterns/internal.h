@@ -317,6 +317,7 @@ struct design {
     double tau_spread[3];     /* lag-coefficient spread over the family, per axis (s) */
     double kappa_spread[3];   /* acceleration-coefficient spread, per axis (s^2) */
     double speed;             /* user knob */
+    double density;           /* >= 1: passes that much closer than the voxel needs */
     struct shaping shape;
     double t_pre, t_post;     /* settle time before an edge, margin after */
     double t_approach;        /* shortest robust approach to a cut */

@@ -109,6 +109,7 @@ void fesla_plan_options_default(fesla_plan_options *o)
     o->max_duration_s = 60;
     o->shaper = FESLA_SHAPER_AUTO;
     o->speed = 1;
+    o->density = 1;
 }
 
 static void warn(fesla_plan *p, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
@@ -145,6 +146,8 @@ static int check_options(const fesla_plan_options *o, fesla_error *err)
         BAD("tolerance_um", o->tolerance_um, "must be in (0, 100] um (0 keeps the pattern's)");
     if (!(o->speed > 0 && o->speed <= 4))
         BAD("speed", o->speed, "must be in (0, 4]");
+    if (!(o->density >= 1 && o->density <= 4))
+        BAD("density", o->density, "must be in [1, 4]");
     if (!(o->max_duration_s > 0) || !(o->max_samples > 0))
         BAD("max_duration_s", o->max_duration_s, "budget must be positive");
     for (int i = 0; i < 3; i++)
@@ -187,6 +190,7 @@ static void design_numbers(fesla_plan *P, fesla_shaper kind)
     D->jmax = m->j_max_um_s3 * margin * 0.88;
     D->rep_hz = P->opt.rep_rate_hz;
     D->speed = P->opt.speed;
+    D->density = P->opt.density;
     for (int k = 0; k < 3; k++) {
         D->tau_spread[k] = P->ff.tau_spread[k];
         D->kappa_spread[k] = P->ff.kappa_spread[k];
@@ -416,10 +420,12 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
     /* A plan that misses the guarantee somewhere in the box is tried again slower (every
      * margin of the raster grows as the speed drops) before it is refused or, on request,
      * kept as partial at the speed asked for. */
-    static const double slower[] = {1, 0.7, 0.5, 0.35};
-    for (int i = 0; i < 4; i++) {
+    /* slower for what lags, denser for the slivers passes leave at keep-outs and edges */
+    static const double slower[] = {1, 0.7, 1, 0.5, 0.35}, denser[] = {1, 1, 1.5, 1.5, 2};
+    for (int i = 0; i < 5; i++) {
         fesla_plan_options oi = o;
         oi.speed = o.speed * slower[i];
+        oi.density = fmin(o.density * denser[i], 4);
         oi.allow_partial = 0;
         fesla_error e;
         memset(&e, 0, sizeof e);

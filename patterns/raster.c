@@ -250,7 +250,7 @@ static void plan_lines(const struct design *D, const struct part *p, const doubl
     double dn = 0.25 * D->tol_gate; /* in-plane motion leaves little normal error */
     double rt = shrunk(voxel_radius(p, t), dn, rn), rq = shrunk(voxel_radius(p, q), dn, rn);
     double d = ls->vcut / D->rep_hz;
-    double b = band(rq, rt, d);
+    double b = band(rq, rt, d) / D->density;
     ls->pad = fmin(b, Lq / 2);
     int n = Lq <= 2 * ls->pad ? 1 : (int)ceil((Lq - 2 * ls->pad) / (2 * b) - 1e-9) + 1;
     n += extra;
@@ -711,7 +711,7 @@ static int raster_arc(struct traj *tr, const fesla_pattern *pat, int pi, const s
     rt = shrunk(rt, dn, rn);
     ra = shrunk(ra, dn, rn);
     bool full = p->type == PART_CYLINDER || p->span >= 2 * M_PI - 1e-9;
-    double b = band(ra, rt, vcap / D->rep_hz);
+    double b = band(ra, rt, vcap / D->rep_hz) / D->density;
     double pad = fmin(b, p->length / 2);
     int n = p->length <= 2 * pad ? 1 : (int)ceil((p->length - 2 * pad) / (2 * b) - 1e-9) + 1;
     double h = n > 1 ? (p->length - 2 * pad) / (n - 1) : 0;
@@ -796,7 +796,7 @@ static int raster_cup(struct traj *tr, const fesla_pattern *pat, int pi, const s
     double dn = D->normal_budget_um;
     rm = shrunk(rm, dn, rn);
     rt = shrunk(rt, dn, rn);
-    double b = band(rm, rt, v / D->rep_hz);
+    double b = band(rm, rt, v / D->rep_hz) / D->density;
     double h = 2 * b;              /* meridian arc per turn */
     double k = h / (2 * M_PI * R); /* colatitude per radian of longitude */
     double th_rim = p->half_angle + b / R, th_end = M_PI - 0.5 * b / R;
