@@ -62,10 +62,15 @@ def test_keep_out_and_pixel_anchor():
 
 
 def start_long_cut(d):
+    """A long cut, already cutting: planning (and verifying over the box) takes its own time,
+    under load more, so wait for the cut to run rather than a fixed delay."""
+    sub = d.subscriber(("cut",))
+    time.sleep(0.1)  # the subscription reaches the daemon
     d.ok("arm", seconds=30)
     d.sock.send_json({"id": 999, "cmd": "cut",
                       "args": {"pattern": pattern("cylinder_open_y"), "anchor": ANCHOR}})
-    time.sleep(0.25)
+    events(sub, timeout=20, until=lambda t, e: e.get("status") == "running")
+    time.sleep(0.15)
 
 
 def cut_reply(d):
