@@ -232,10 +232,14 @@ def test_stage_move():
 
 def test_sigterm_exits_zero_and_safe():
     d = Daemon()
+    sub = d.subscriber(("cut",))
+    time.sleep(0.1)  # the subscription reaches the daemon
     d.ok("arm", seconds=30)
     d.sock.send_json({"id": 1, "cmd": "cut", "args": {"pattern": pattern("cylinder_open_y"),
                                                      "anchor": {"stage": [100, 100, 100]}}})
-    time.sleep(0.2)
+    # stopped mid-cut: once it runs (planning, verified over the box, takes its own time)
+    events(sub, timeout=20, until=lambda t, e: e.get("status") == "running")
+    time.sleep(0.1)
     rc = d.stop()
     log = d.text()
     assert rc == 0, (rc, log)
