@@ -19,6 +19,9 @@ from harness import Daemon, pattern, run_tests  # noqa: E402
 FESLACTL = os.path.abspath(os.environ.get("FESLACTL", "feslactl"))
 PROTOCOLS = os.path.join(os.path.dirname(__file__), "..", "..", "client", "protocols")
 ARC = os.path.join(os.environ.get("FESLA_EXAMPLES", ""), "arc_front_Tm.json")
+# what fesla-plan predicts for it: the daemon plans the same plan
+PULSES = json.loads(subprocess.run([os.environ.get("FESLA_PLAN", "fesla-plan"), ARC],
+                                   capture_output=True, text=True, check=True).stdout)["pulses"]
 
 
 def ctl(d, *args, timeout=60):
@@ -57,7 +60,7 @@ def test_move_arm_cut_abort():
         assert r.stdout.startswith("armed for 10.0 s"), r
         assert json.loads(ctl(d, "--json", "arm", "20").stdout)["armed"] is True
         r = ctl(d, "cut", "--pattern", ARC, "--at-stage", "100,100,100")
-        assert r.returncode == 0 and "done: 916 pulses" in r.stdout and "coverage 100.00 %" in r.stdout, r
+        assert r.returncode == 0 and "done: %d pulses" % PULSES in r.stdout and "coverage 100.00 %" in r.stdout, r
         inline = json.dumps(pattern("arc_front_Tm"))
         r = ctl(d, "--json", "cut", "--pattern", inline, "--at-pixel", "256,256")
         assert r.returncode == 0 and json.loads(r.stdout)["status"] == "done", r
@@ -97,28 +100,28 @@ def test_plan_svg_and_csv():
         out = tempfile.mkdtemp()
         svg = os.path.join(out, "arc.svg")
         r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--svg", svg)
-        assert r.returncode == 0 and "916 pulses" in r.stdout, r
+        assert r.returncode == 0 and "%d pulses" % PULSES in r.stdout, r
         root = ET.parse(svg).getroot()
         circles = [e for e in root.iter() if e.tag.endswith("circle")]
         red = [c for c in circles if c.get("fill") == "#d62728"]
-        assert len(red) == 3 * 916, len(red)  # every predicted pulse, in each of three views
+        assert len(red) == 3 * PULSES, len(red)  # every predicted pulse, in each of three views
         assert any(e.tag.endswith("polyline") for e in root.iter())
         texts = [e.text or "" for e in root.iter() if e.tag.endswith("text")]
-        for label in ("surface to cut", "planned path", "predicted pulses (916)", "anchor"):
+        for label in ("surface to cut", "planned path", "predicted pulses (%d)" % PULSES, "anchor"):
             assert label in texts, (label, texts)
         assert sum(bool(re.fullmatch(r"[0-9.]+ µm", t)) for t in texts) == 3, texts  # a scale bar per panel
         assert any(t.startswith("camera view") for t in texts), texts
         above, below = camera_side(root)
         # arc_front_Tm lies at sample -y; with the default calibration +y is image-down, so the
         # camera view shows the arc above the anchor, as the camera does
-        assert above == 916 and below == 0, (above, below)
+        assert above == PULSES and below == 0, (above, below)
     # the same plan through a calibration whose image is flipped in v: now it is below
     conf = ("[calibration]\nimage_flip = y\n" +
             "".join("[%s]\ndriver = sim\nworld = v\n" % k for k in ("stage", "shutter", "gate", "camera")))
     with Daemon(conf) as d:
         r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--svg", svg)
         assert r.returncode == 0, r
-        assert camera_side(ET.parse(svg).getroot()) == (0, 916)
+        assert camera_side(ET.parse(svg).getroot()) == (0, PULSES)
     with Daemon() as d:
         r = ctl(d, "plan", "--pattern", ARC, "--at-stage", "100,100,100", "--csv", "-")
         rows = r.stdout.splitlines()

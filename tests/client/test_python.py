@@ -4,6 +4,7 @@ import glob
 import json
 import os
 import re
+import subprocess
 import time
 import tempfile
 import sys
@@ -24,7 +25,12 @@ def test_client_methods_and_errors():
             assert c.config()["devices"]["camera"] == "sim"
             assert c.move(x=101)["target"][0] == 101
             p = c.plan(pattern("arc_front_Tm"), anchor={"stage": [100, 100, 100]})
-            assert p["pulses"] == 916
+            # what fesla-plan predicts for the same pattern
+            want = json.loads(subprocess.run([os.environ.get("FESLA_PLAN", "fesla-plan"),
+                                              os.path.join(os.environ["FESLA_EXAMPLES"], "arc_front_Tm.json")],
+                                             capture_output=True, text=True, check=True).stdout)["pulses"]
+            # (the daemon plans from where the stage is, 1 um off: nearly the same plan)
+            assert abs(p["pulses"] - want) <= 0.02 * want, (p["pulses"], want)
             try:
                 c.cut(pattern("arc_front_Tm"), anchor={"stage": [100, 100, 100]})
                 raise AssertionError("cut without arming")
