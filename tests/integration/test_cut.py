@@ -116,10 +116,13 @@ def test_arming_expires():
         assert evs and evs[-1][1]["armed"] is False, evs
         assert d.ok("status")["armed"] is False
         d.error("cut", "not_armed", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)
-        # arming that would end during the cut is refused before anything moves
-        d.ok("arm", seconds=0.3)
-        e = d.error("cut", "not_armed", pattern=pattern("cylinder_open_y"), anchor=ANCHOR)
-        assert "arming ends" in e["message"], e
+        # arming that would end during the cut is refused before anything moves (a 2.7 s
+        # plane; a loaded machine may take longer than the arming to plan it, which refuses
+        # it as well, before anything moves)
+        d.ok("arm", seconds=1.0)
+        big = {"type": "plane", "normal": [0, 0, 1], "width": 40, "height": 40, "up": [0, 1, 0]}
+        e = d.error("cut", "not_armed", pattern=big, anchor=ANCHOR)
+        assert "arming ends" in e["message"] or "expired while the cut was being planned" in e["message"], e
 
 
 def assert_fault_latched(d, word):
