@@ -182,10 +182,11 @@ def test_a_users_session():
             assert row[0] == str(cut_id) and row[1] == "done", row
             time.sleep(2.5)  # the sim frames after the cut
             drv.save_screenshot(os.path.join(ART, "5-after-cut.png"))
-            # Esc aborts a long cut (a 60 x 60 um plane, 6 s: time for a loaded browser to press it)
+            # Esc aborts a long cut (a 90 x 60 um plane, about 6 s: time for a loaded browser to
+            # press it once the cut runs)
             from selenium.webdriver.support.ui import Select
             Select(drv.find_element("id", "pat-type")).select_by_value("plane")
-            for name, val in (("normal", "0,0,1"), ("width", "60"), ("height", "60"), ("up", "0,1,0"), ("center", "0,0,0")):
+            for name, val in (("normal", "0,0,1"), ("width", "90"), ("height", "60"), ("up", "0,1,0"), ("center", "0,0,0")):
                 el = drv.find_element("css selector", "#pat-params input[data-p=%s]" % name)
                 el.clear()
                 el.send_keys(val)
@@ -196,7 +197,7 @@ def test_a_users_session():
             drv.find_element("id", "btn-fire").click()
             # running, not still being planned (planning verifies the plan over the box first)
             wait_for(lambda: (c.status().get("cut") or {}).get("status") == "running",
-                     what="the plane cut to run")
+                     timeout=90, what="the plane cut to run")
             from selenium.webdriver.common.keys import Keys
             drv.find_element("tag name", "body").send_keys(Keys.ESCAPE)
             def second_cut():
