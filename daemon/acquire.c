@@ -124,6 +124,11 @@ static void *camera_main(void *arg)
         s->width = f.width, s->height = f.height;
         ring_commit(&q->ring);
         atomic_fetch_add(&q->frames_read, 1);
+        if (q->a.tap) /* the tracker copies what it wants or drops the frame: it never waits */
+            q->a.tap->frame(q->a.tap->ctx,
+                            &(struct acq_frame){s->index, s->t_camera_s, s->t_start_ns, s->exposure_s,
+                                                {s->stage_um[0], s->stage_um[1], s->stage_um[2]},
+                                                s->width, s->height, s->px});
     }
     cam->ops->stop(cam, &e);
     free(scratch);
@@ -310,6 +315,28 @@ static void write_frame(struct writer *w, const struct slot *s)
     preview(w, s);
 }
 
+/* The tap's rows (tracks) into the store; at the end, a moment for the frames it still has. */
+static void file_tracks(struct writer *w, int last)
+{
+    struct acquisition *q = w->q;
+    const struct acq_tap *tap = q->a.tap;
+    if (!tap)
+        return;
+    struct store_track rows[64];
+    char err[512];
+    int64_t until = fesla_now_ns() + 200000000LL;
+    for (;;) {
+        size_t n = tap->rows(tap->ctx, rows, 64);
+        if (n && !atomic_load(&q->failed) && q->a.ops->track(q->st, rows, n, err, sizeof err))
+            set_error(q, "%s", err);
+        if (n == 64)
+            continue;
+        if (!last || !tap->pending(tap->ctx) || fesla_now_ns() > until)
+            return;
+        sleep_us(1000);
+    }
+}
+
 static void *writer_main(void *arg)
 {
     struct writer w = {.q = arg};
@@ -349,6 +376,7 @@ static void *writer_main(void *arg)
             ring_release(&q->ring);
             busy = 1;
         }
+        file_tracks(&w, 0);
         int64_t now = fesla_now_ns();
         if (!atomic_load(&q->failed) && now - last_flush >= FLUSH_NS) {
             if (q->a.ops->flush(q->st, err, sizeof err))
@@ -363,6 +391,7 @@ static void *writer_main(void *arg)
         }
     }
     file_due_cuts(&w, 0, 1);
+    file_tracks(&w, 1);
     /* late messages (the last events of the run) */
     struct acq_msg *m;
     while (zmq_recv(w.sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m) {

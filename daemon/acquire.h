@@ -22,6 +22,28 @@
 #include <stdatomic.h>
 #include <stdint.h>
 
+/* A frame tap (the tracker, tracker.h): offered every frame the camera thread reads, and asked
+ * by the writer for the rows it has made of them (/tracks). Each call returns at once: a tap
+ * that is busy drops the frame, never the camera. begin() and end() are the control thread's,
+ * around an acquisition, before its threads start and after they are joined. */
+struct acq_frame {
+    uint64_t index;
+    double t_camera_s;
+    int64_t t_start_ns;       /* CLOCK_MONOTONIC */
+    double exposure_s;
+    double stage_um[3];
+    int width, height;
+    const uint16_t *px;
+};
+struct acq_tap {
+    void (*begin)(void *ctx, const struct store_info *info, const double setpoint_um[3]);
+    void (*frame)(void *ctx, const struct acq_frame *f);            /* camera thread */
+    size_t (*rows)(void *ctx, struct store_track *out, size_t max);  /* writer thread */
+    int (*pending)(void *ctx);                     /* writer: frames offered, not yet rows */
+    void (*end)(void *ctx);
+    void *ctx;
+};
+
 struct acq_args {
     char path[4096];
     const struct store_ops *ops;
@@ -31,6 +53,7 @@ struct acq_args {
     int drop;                /* overflow: 1 drop (default), 0 block */
     double preview_hz;
     int ring_frames;
+    const struct acq_tap *tap; /* or NULL */
 };
 
 enum acq_msg_type {

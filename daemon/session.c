@@ -41,6 +41,7 @@ struct session {
     int64_t next_progress, last_bytes, last_t;
     double mb_s;
     struct job_listener listener; /* moves and cuts, for the timeline and the record */
+    const struct acq_tap *tap;     /* the tracker's, or NULL */
 };
 
 static const struct subsystem session_subsystem;
@@ -203,12 +204,18 @@ static int start_run(struct daemon *d, struct session *ss, const struct acq_args
                               a->cam.interval_s, a->cam.em_gain, frames_expected(a), deflate,
                               FESLA_VERSION, config, calib};
     struct acquisition *q = calloc(1, sizeof *q);
-    int rc = q ? acquisition_start(q, d->zctx, ACQ_EP, &d->in, a, &info, err, n) : -1;
+    struct acq_args with_tap = *a;
+    with_tap.tap = ss->tap;
+    if (ss->tap)
+        ss->tap->begin(ss->tap->ctx, &info, d->snap.stage.target_um);
+    int rc = q ? acquisition_start(q, d->zctx, ACQ_EP, &d->in, &with_tap, &info, err, n) : -1;
     if (!q)
         snprintf(err, n, "out of memory");
     free(config);
     free(calib);
     if (rc) {
+        if (ss->tap)
+            ss->tap->end(ss->tap->ctx);
         free(q);
         return -1;
     }
@@ -343,6 +350,8 @@ static void finish(struct daemon *d, struct session *ss)
 {
     struct acquisition *q = ss->acq;
     acquisition_join(q);
+    if (q->a.tap)
+        q->a.tap->end(q->a.tap->ctx);
     on_writer(d, ss); /* the last previews */
     int failed = atomic_load(&q->failed);
     json_t *ev = progress(ss, failed ? "failed" : "done");
@@ -544,6 +553,13 @@ static void job_finished(void *ctx, struct daemon *d, const struct job *j)
 }
 
 /* ---- the subsystem ------------------------------------------------------------------------- */
+
+void session_set_tap(struct daemon *d, const struct acq_tap *tap)
+{
+    struct session *ss = state(d);
+    if (ss)
+        ss->tap = tap;
+}
 
 static void session_status(struct daemon *d, void *st, json_t *o)
 {

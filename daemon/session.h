@@ -6,6 +6,7 @@
 #include <stdint.h>
 
 struct daemon;
+struct acq_tap;
 
 /* An acquisition is running (its file is open). */
 int session_running(struct daemon *d);
@@ -13,5 +14,7 @@ int session_running(struct daemon *d);
 int64_t session_frames_written(struct daemon *d);
 /* Ask the running acquisition to stop; its file is closed with everything so far. */
 void session_request_stop(struct daemon *d);
+/* Every acquisition from now on offers its frames to tap (the tracker; acquire.h), or none. */
+void session_set_tap(struct daemon *d, const struct acq_tap *tap);
 
 #endif

@@ -52,6 +52,20 @@ struct store_cut {
     const char *model_check_json;
 };
 
+/* A tracked centrosome in one frame (tracker.c): /tracks. */
+struct store_track {
+    uint64_t frame;
+    double t_s;                    /* mid-exposure, camera clock (t_camera_s + exposure / 2) */
+    int64_t t_ns;                  /* mid-exposure, Unix */
+    uint8_t target;                /* 0 posterior, 1 anterior */
+    uint8_t found;                 /* 0: not found in this frame (positions NaN) */
+    double x_um, y_um, z_um;       /* sample frame */
+    double u_px, v_px;             /* full-sensor pixel */
+    double vx_um_s, vy_um_s;
+    double signal, sigma_um;       /* fitted peak (ADU) and width */
+    double amplitude_um, period_s, phase_deg; /* the oscillation of y so far; NaN if none */
+};
+
 struct store;
 
 struct store_ops {
@@ -63,6 +77,7 @@ struct store_ops {
     int (*cut)(struct store *s, const struct store_cut *c, char *err, size_t n);
     int (*event)(struct store *s, int64_t t_ns, const char *topic, const char *json, char *err,
                  size_t n);
+    int (*track)(struct store *s, const struct store_track *rows, size_t n, char *err, size_t en);
     int (*flush)(struct store *s, char *err, size_t n);
     /* Finish the file (also after an error) and free the store; returns its size on disk. */
     int (*close)(struct store *s, int64_t *bytes, char *err, size_t n);

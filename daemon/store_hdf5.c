@@ -59,12 +59,12 @@ struct event_row {
 
 struct store {
     char path[4096];
-    hid_t file, images, frames, cuts, events, trace_log;
-    hid_t t_frame, t_cut, t_event;
+    hid_t file, images, frames, cuts, events, trace_log, tracks;
+    hid_t t_frame, t_cut, t_event, t_track;
     int width, height, deflate;
     unsigned char *zbuf;
     size_t zcap;
-    hsize_t nimages, nframes, ncuts, nevents, ntrace;
+    hsize_t nimages, nframes, ncuts, nevents, ntrace, ntracks;
     struct frame_row *fbuf;
     size_t nfbuf, fcap;
     struct event_row *ebuf;
@@ -160,6 +160,22 @@ static hid_t event_type(void)
     return t;
 }
 
+/* /tracks: struct store_track as it is in memory (tracker.c makes the rows). */
+static hid_t track_type(void)
+{
+    hid_t t = H5Tcreate(H5T_COMPOUND, sizeof(struct store_track));
+#define F(name, type) H5Tinsert(t, #name, HOFFSET(struct store_track, name), type)
+    F(frame, H5T_NATIVE_UINT64), F(t_s, H5T_NATIVE_DOUBLE), F(t_ns, H5T_NATIVE_INT64);
+    F(target, H5T_NATIVE_UINT8), F(found, H5T_NATIVE_UINT8);
+    F(x_um, H5T_NATIVE_DOUBLE), F(y_um, H5T_NATIVE_DOUBLE), F(z_um, H5T_NATIVE_DOUBLE);
+    F(u_px, H5T_NATIVE_DOUBLE), F(v_px, H5T_NATIVE_DOUBLE);
+    F(vx_um_s, H5T_NATIVE_DOUBLE), F(vy_um_s, H5T_NATIVE_DOUBLE);
+    F(signal, H5T_NATIVE_DOUBLE), F(sigma_um, H5T_NATIVE_DOUBLE);
+    F(amplitude_um, H5T_NATIVE_DOUBLE), F(period_s, H5T_NATIVE_DOUBLE), F(phase_deg, H5T_NATIVE_DOUBLE);
+#undef F
+    return t;
+}
+
 static hid_t table(hid_t file, const char *name, hid_t type, int rank, const hsize_t *dims,
                    const hsize_t *chunk, int deflate)
 {
@@ -226,7 +242,7 @@ static int h5_open(struct store **out, const char *path, const struct store_info
     }
     snprintf(s->path, sizeof s->path, "%s", path);
     s->width = info->width, s->height = info->height;
-    s->images = s->frames = s->cuts = s->events = s->trace_log = s->file = -1;
+    s->images = s->frames = s->cuts = s->events = s->trace_log = s->tracks = s->file = -1;
     hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
     H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST);
     s->file = H5Fcreate(path, H5F_ACC_EXCL, H5P_DEFAULT, fapl);
@@ -237,6 +253,7 @@ static int h5_open(struct store **out, const char *path, const struct store_info
         return -1;
     }
     s->t_frame = frame_type(), s->t_cut = cut_type(), s->t_event = event_type();
+    s->t_track = track_type();
     hsize_t idims[3] = {0, (hsize_t)info->height, (hsize_t)info->width};
     hsize_t ichunk[3] = {1, (hsize_t)info->height, (hsize_t)info->width};
     s->deflate = info->deflate;
@@ -245,10 +262,11 @@ static int h5_open(struct store **out, const char *path, const struct store_info
     s->frames = table(s->file, "frames", s->t_frame, 1, one, c256, 0);
     s->cuts = table(s->file, "cuts", s->t_cut, 1, one, c16, 0);
     s->events = table(s->file, "events", s->t_event, 1, one, c64, 0);
+    s->tracks = table(s->file, "tracks", s->t_track, 1, one, c256, 0);
     hsize_t tdims[2] = {0, 7}, tchunk[2] = {4096, 7};
     s->trace_log = table(s->file, "trace_log", H5T_NATIVE_DOUBLE, 2, tdims, tchunk, 0);
     hid_t g = H5Gcreate2(s->file, "traces", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-    int bad = s->images < 0 || s->frames < 0 || s->cuts < 0 || s->events < 0 ||
+    int bad = s->images < 0 || s->frames < 0 || s->cuts < 0 || s->events < 0 || s->tracks < 0 ||
               s->trace_log < 0 || g < 0;
     if (g >= 0)
         H5Gclose(g);
@@ -396,6 +414,15 @@ static int h5_event(struct store *s, int64_t t_ns, const char *topic, const char
     return 0;
 }
 
+static int h5_track(struct store *s, const struct store_track *rows, size_t k, char *err, size_t n)
+{
+    if (s->failed)
+        return -1;
+    if (append(s->tracks, &s->ntracks, s->t_track, rows, k, 1))
+        return h5fail(s, err, n, "writing /tracks");
+    return 0;
+}
+
 static int h5_flush(struct store *s, char *err, size_t n)
 {
     if (s->failed)
@@ -457,11 +484,11 @@ static int h5_close(struct store *s, int64_t *bytes, char *err, size_t n)
     int rc = 0;
     if (!s->failed && flush_rows(s))
         rc = h5fail(s, err, n, "writing the last rows");
-    hid_t *ids[] = {&s->images, &s->frames, &s->cuts, &s->events, &s->trace_log};
-    for (int i = 0; i < 5; i++)
+    hid_t *ids[] = {&s->images, &s->frames, &s->cuts, &s->events, &s->trace_log, &s->tracks};
+    for (int i = 0; i < 6; i++)
         if (*ids[i] >= 0)
             H5Dclose(*ids[i]);
-    H5Tclose(s->t_frame), H5Tclose(s->t_cut), H5Tclose(s->t_event);
+    H5Tclose(s->t_frame), H5Tclose(s->t_cut), H5Tclose(s->t_event), H5Tclose(s->t_track);
     if (s->file >= 0 && H5Fclose(s->file) < 0 && !rc)
         rc = h5fail(s, err, n, "closing");
     if (!s->failed && write_traces(s) < 0 && !rc)
@@ -477,5 +504,5 @@ static int h5_close(struct store *s, int64_t *bytes, char *err, size_t n)
     return rc;
 }
 
-const struct store_ops store_hdf5 = {"hdf5", ".h5", h5_open, h5_frame, h5_cut, h5_event, h5_flush,
-                                     h5_close};
+const struct store_ops store_hdf5 = {"hdf5", ".h5", h5_open, h5_frame, h5_cut, h5_event, h5_track,
+                                     h5_flush, h5_close};

@@ -300,6 +300,40 @@ static int tiff_event(struct store *s, int64_t t_ns, const char *topic, const ch
     return s->failed ? fail(s, err, n, "writing the sidecar") : 0;
 }
 
+/* JSON has no NaN: a number that is not finite is null. */
+static void side_number(char *buf, size_t n, const char *key, double v)
+{
+    if (isfinite(v))
+        snprintf(buf, n, ", \"%s\": %.9g", key, v);
+    else
+        snprintf(buf, n, ", \"%s\": null", key);
+}
+
+static int tiff_track(struct store *s, const struct store_track *rows, size_t k, char *err, size_t n)
+{
+    if (s->failed)
+        return -1;
+    for (size_t i = 0; i < k; i++) {
+        const struct store_track *r = &rows[i];
+        char line[160], num[64];
+        snprintf(line, sizeof line, "{\"type\": \"track\", \"frame\": %llu, \"t_ns\": %lld, "
+                 "\"target\": \"%s\", \"found\": %s", (unsigned long long)r->frame,
+                 (long long)r->t_ns, r->target ? "anterior" : "posterior", r->found ? "true" : "false");
+        side_line(s, line);
+        const char *keys[] = {"t_s", "x_um", "y_um", "z_um", "u_px", "v_px", "vx_um_s", "vy_um_s",
+                              "signal", "sigma_um", "amplitude_um", "period_s", "phase_deg"};
+        double vals[] = {r->t_s, r->x_um, r->y_um, r->z_um, r->u_px, r->v_px, r->vx_um_s,
+                         r->vy_um_s, r->signal, r->sigma_um, r->amplitude_um, r->period_s,
+                         r->phase_deg};
+        for (size_t j = 0; j < sizeof vals / sizeof *vals; j++) {
+            side_number(num, sizeof num, keys[j], vals[j]);
+            side_line(s, num);
+        }
+        side_line(s, "}\n");
+    }
+    return s->failed ? fail(s, err, n, "writing the sidecar") : 0;
+}
+
 static int tiff_flush(struct store *s, char *err, size_t n)
 {
     if (s->failed)
@@ -368,4 +402,4 @@ static int tiff_close(struct store *s, int64_t *bytes, char *err, size_t n)
 }
 
 const struct store_ops store_tiff = {"ome-tiff", ".ome.tif", tiff_open, tiff_frame, tiff_cut,
-                                     tiff_event, tiff_flush, tiff_close};
+                                     tiff_event, tiff_track, tiff_flush, tiff_close};

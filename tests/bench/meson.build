@@ -17,3 +17,7 @@ bench_twin = executable('twin', 'twin.c', dependencies: twin_dep)
 # 50 clients and 10 slow subscribers: status latency beside libzmq's echo floor, RSS over time
 bench_load = executable('load', 'load.c',
   dependencies: [dependency('libzmq'), jansson, dependency('threads')])
+# the tracker per frame against the twin's truth (tests/track/frames.h)
+bench_track = executable('track', 'track.c', track_test_src,
+  include_directories: track_test_inc + [include_directories('../track')],
+  dependencies: track_test_deps)
