@@ -297,6 +297,15 @@ static void show_cut(json_t *r)
                100 * json_number_value(json_object_get(r, "coverage")));
     const char *why = json_string_value(json_object_get(r, "reason"));
     printf("%s%s\n", why && *why ? ": " : "", why && *why ? why : "");
+    json_t *t = json_object_get(r, "trigger");
+    if (t && json_object_get(t, "phase_error_deg"))
+        printf("  at %s: measured phase %.2f deg, error %+.2f deg (%+.3f %% of the %.2f s period), "
+               "centrosome predicted at y %.3f um\n", str(t, "phase"),
+               json_number_value(json_object_get(t, "measured_phase_deg")),
+               json_number_value(json_object_get(t, "phase_error_deg")),
+               100 * json_number_value(json_object_get(t, "phase_error_period")),
+               json_number_value(json_object_get(t, "period_s")),
+               json_number_value(json_array_get(json_object_get(t, "position_um"), 1)));
 }
 
 static void show_plan(json_t *r)
@@ -720,10 +729,13 @@ static const char H_PLAN[] =
     "  --svg FILE   draw the surface, the planned path and the predicted pulses (three views)\n"
     "  --csv FILE   every sample, like fesla-plan --format csv (- for standard output)\n";
 static const char H_CUT[] =
-    "usage: feslactl cut --pattern FILE|JSON (--at-stage X,Y,Z | --at-pixel U,V) [--no-wait]\n"
+    "usage: feslactl cut --pattern FILE|JSON (--at-stage X,Y,Z | --at-pixel U,V |\n"
+    "                    --at-phase T_m|T_p|DEGREES [--timeout S]) [--no-wait]\n"
     "  Plan and execute a cut (arm first). --at-stage: the stage setpoint that puts the pattern's\n"
-    "  origin in focus; --at-pixel: the full-sensor pixel showing it now. Waits for the result\n"
-    "  unless --no-wait.\n";
+    "  origin in focus; --at-pixel: the full-sensor pixel showing it now; --at-phase: on the\n"
+    "  tracked posterior centrosome, where it will be when its oscillation reaches that phase\n"
+    "  (T_p the peak, T_m the midpoint on the way down; an acquisition must be running), within\n"
+    "  --timeout seconds (60). Waits for the result unless --no-wait.\n";
 
 static int anchor_opts(const char *cmd, int argc, char **argv, int *i, fesla_anchor *a)
 {
@@ -814,12 +826,41 @@ static int cmd_plan(int argc, char **argv)
     return done(res, &e, show_plan);
 }
 
+/* --at-phase T_m|T_p|DEGREES [--timeout S] as the cut's "trigger". */
+static json_t *phase_trigger(const char *phase, const char *timeout)
+{
+    char *end;
+    json_t *t = json_object();
+    if (!strcmp(phase, "T_m") || !strcmp(phase, "T_p")) {
+        json_object_set_new(t, "phase", json_string(phase));
+    } else {
+        double deg = strtod(phase, &end);
+        if (end == phase || *end || !isfinite(deg)) {
+            json_decref(t);
+            usage_error("cut", "--at-phase needs T_m, T_p or degrees (got %s)", phase);
+            return NULL;
+        }
+        json_object_set_new(t, "phase", json_real(deg));
+    }
+    json_object_set_new(t, "target", json_string("posterior"));
+    if (timeout) {
+        double s = strtod(timeout, &end);
+        if (end == timeout || *end || !(s > 0)) {
+            json_decref(t);
+            usage_error("cut", "--timeout needs seconds (got %s)", timeout);
+            return NULL;
+        }
+        json_object_set_new(t, "timeout_s", json_real(s));
+    }
+    return t;
+}
+
 static int cmd_cut(int argc, char **argv)
 {
     if (wants_help(argc, argv))
         return printf("%s", H_CUT), 0;
     fesla_anchor a = {FESLA_ANCHOR_HERE, {0}};
-    const char *pattern = NULL;
+    const char *pattern = NULL, *phase = NULL, *timeout = NULL;
     int wait = 1;
     for (int i = 1; i < argc; i++) {
         int r = anchor_opts("cut", argc, argv, &i, &a);
@@ -829,6 +870,10 @@ static int cmd_cut(int argc, char **argv)
             continue;
         if (!strcmp(argv[i], "--pattern") && (pattern = opt(argc, argv, &i, "cut")))
             continue;
+        if (!strcmp(argv[i], "--at-phase") && (phase = opt(argc, argv, &i, "cut")))
+            continue;
+        if (!strcmp(argv[i], "--timeout") && (timeout = opt(argc, argv, &i, "cut")))
+            continue;
         if (!strcmp(argv[i], "--no-wait")) {
             wait = 0;
             continue;
@@ -837,12 +882,22 @@ static int cmd_cut(int argc, char **argv)
     }
     if (!pattern)
         return usage_error("cut", "--pattern is required");
-    if (a.kind == FESLA_ANCHOR_HERE)
-        return usage_error("cut", "say where: --at-stage X,Y,Z or --at-pixel U,V");
-    json_t *p = load_pattern("cut", pattern);
-    if (!p)
+    if ((a.kind == FESLA_ANCHOR_HERE) == !phase)
+        return usage_error("cut", "say where (one of): --at-stage X,Y,Z, --at-pixel U,V or --at-phase PHASE");
+    if (timeout && !phase)
+        return usage_error("cut", "--timeout goes with --at-phase");
+    json_t *trig = phase ? phase_trigger(phase, timeout) : NULL;
+    if (phase && !trig)
         return 2;
+    json_t *p = load_pattern("cut", pattern);
+    if (!p) {
+        json_decref(trig);
+        return 2;
+    }
     fesla_client_error e;
+    if (trig)
+        return done(fesla_call(C, "cut", json_pack("{sosbso}", "pattern", p, "wait", wait, "trigger", trig), &e),
+                    &e, show_cut);
     return done(fesla_cut(C, p, &a, wait, &e), &e, show_cut);
 }
 
@@ -1409,7 +1464,8 @@ static const char HELP[] =
     "  calibrate [--step UM]            measure camera <-> stage by moving the stage\n"
     "  plan --pattern P [--svg F]       a dry run of a cut, drawn\n"
     "  arm SECONDS | disarm             allow cuts for a while, or stop allowing them\n"
-    "  cut --pattern P --at-stage X,Y,Z plan and execute a cut\n"
+    "  cut --pattern P --at-stage X,Y,Z plan and execute a cut (or --at-phase T_m: on the\n"
+    "                                   tracked centrosome, at that phase of its oscillation)\n"
     "  abort                            stop the beam and the motion now\n"
     "  fault clear                      leave fault once its cause is gone\n"
     "  acquire start|stop               stream frames to a run file\n"

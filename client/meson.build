@@ -23,5 +23,5 @@ protocol_files = files(
 install_data(protocol_files, install_dir: get_option('datadir') / 'fesla' / 'protocols')
 py_inst = import('python').find_installation('python3', required: false)
 if py_inst.found()
-  py_inst.install_sources(['python/fesla/__init__.py', 'python/fesla/draw.py', 'python/fesla/calibration.py'], subdir: 'fesla')
+  py_inst.install_sources(['python/fesla/__init__.py', 'python/fesla/draw.py', 'python/fesla/calibration.py', 'python/fesla/analysis.py'], subdir: 'fesla')
 endif

@@ -295,8 +295,37 @@ static int phase_open_beam(struct run *r)
     return 0;
 }
 
+/* A phase-triggered cut (trigger.c) starts its wave at j->start_at_ns: wait for that moment
+ * here, beam still off, until only the shutter's opening is left. A start that can no longer
+ * be made by j->start_by_ns fails the cut: it never fires at the wrong phase. */
+static int phase_wait(struct run *r)
+{
+    struct job *j = r->j;
+    if (!j->start_at_ns)
+        return 0;
+    int64_t open_ns = r->line ? 0 : (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9);
+    for (;;) {
+        int64_t now = fesla_now_ns(), go = j->start_at_ns - open_ns;
+        if (atomic_load(&j->abort)) {
+            trip(r, CUT_ABORTED, 0, "aborted before it started");
+            return -1;
+        }
+        if (now > j->start_by_ns - open_ns) {
+            trip(r, CUT_FAILED, 0, "trigger missed: ready %.1f ms after the wave had to start "
+                 "(%.1f ms allowed); nothing was fired", (now + open_ns - j->start_at_ns) * 1e-6,
+                 (j->start_by_ns - j->start_at_ns) * 1e-6);
+            return -1;
+        }
+        if (now >= go)
+            return 0;
+        int64_t step = go - now < 1000000 ? go - now : 1000000;
+        struct timespec ts = {0, (long)step};
+        nanosleep(&ts, NULL);
+    }
+}
+
 /* As soon as possible, but late enough that the blade is fully open (with a margin) before
- * the first gated sample. */
+ * the first gated sample; a triggered wave at its moment. */
 static int phase_start(struct run *r)
 {
     const struct prepared *P = r->P;
@@ -306,6 +335,13 @@ static int phase_start(struct run *r)
         int64_t need = r->t_open + (int64_t)((P->opt.shutter_open_delay_s + 0.5e-3 - P->first_gate_s) * 1e9);
         if (need > fesla_now_ns())
             start_at = need;
+    }
+    if (r->j->start_at_ns && start_at < r->j->start_at_ns)
+        start_at = r->j->start_at_ns;
+    if (r->j->start_by_ns && start_at > r->j->start_by_ns) {
+        trip(r, CUT_FAILED, 0, "trigger missed: the wave could start %.1f ms late at best; "
+             "nothing was fired", (start_at - r->j->start_at_ns) * 1e-6);
+        return -1;
     }
     if (atomic_load(&r->j->abort)) {
         trip(r, CUT_ABORTED, 0, "aborted before it started");
@@ -542,7 +578,7 @@ void run_cut(struct motion_ctx *c, struct job *j)
         return;
     }
     if (phase_settle(&r) == 0 && phase_load(&r) == 0 && phase_arm_record(&r) == 0 &&
-        phase_open_beam(&r) == 0 && phase_start(&r) == 0) {
+        phase_wait(&r) == 0 && phase_open_beam(&r) == 0 && phase_start(&r) == 0) {
         phase_watch(&r);
         phase_close_beam(&r);
         phase_collect(&r);

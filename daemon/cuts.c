@@ -6,6 +6,7 @@
  * (cut.c) and sends it back with its record; cut_done() replies, publishes the `cut` event and
  * keeps the last result for `status`. The state is struct cuts. Control thread.
  */
+#include "cuts.h"
 #include "feslad.h"
 
 #include "fesla-driver-util.h"
@@ -20,6 +21,7 @@ struct cuts {
     struct plan_cache plans; /* recent plans, so repeated cuts skip the planner */
     json_t *last_cut;
     uint32_t next_cut_id;
+    const struct cut_trigger_ops *trigger; /* phase triggers (trigger.c), or NULL */
 };
 
 static const struct subsystem cuts_subsystem;
@@ -349,6 +351,8 @@ static void cut_done(struct daemon *d, struct job *j)
     json_t *res = cut_json(j);
     if (p && p->extra)
         json_object_update(json_object_get(res, "planned"), p->extra);
+    if (p && p->trigger && state(d) && state(d)->trigger)
+        state(d)->trigger->report(d, p->trigger, j, res);
     log_info("cut %u %s: %lld pulses, p99 %.3f um, coverage %.4f%s%s", j->cut_id,
              cut_status_name(j->status), (long long)j->measured.pulses, j->measured.err_p99_um,
              j->measured.coverage, j->reason[0] ? ": " : "", j->reason);
@@ -381,9 +385,33 @@ static void cut_started(void *ctx, struct daemon *d, const struct job *j)
 
 static const struct job_listener started_listener = {.started = cut_started};
 
+void cuts_set_trigger(struct daemon *d, const struct cut_trigger_ops *ops)
+{
+    struct cuts *c = state(d);
+    if (c)
+        c->trigger = ops;
+}
+
+/* The anchor, or with a trigger the one it predicts (and its handle in *trig). */
+static int cut_anchor(struct daemon *d, struct request *r, double anchor[3], void **trig)
+{
+    const json_t *t = json_object_get(r->args, "trigger");
+    *trig = NULL;
+    if (!t)
+        return get_anchor(d, r, 1, anchor);
+    const struct cut_trigger_ops *ops = state(d)->trigger;
+    if (!ops)
+        return arg_bad(r, "trigger", t, "phase triggers are not available");
+    if (json_object_get(r->args, "anchor"))
+        return arg_bad(r, "anchor", json_object_get(r->args, "anchor"),
+                       "not with a trigger: the cut is anchored on the centrosome where it will be");
+    *trig = ops->begin(d, r, t, anchor);
+    return *trig ? 0 : -1;
+}
+
 static void cmd_cut(struct daemon *d, struct request *r)
 {
-    static const char *const known[] = {"pattern", "anchor", "wait", "allow_partial", NULL};
+    static const char *const known[] = {"pattern", "anchor", "wait", "allow_partial", "trigger", NULL};
     int wait = 1, partial = 0;
     double anchor[3];
     fesla_pattern *pat = NULL;
@@ -403,7 +431,8 @@ static void cmd_cut(struct daemon *d, struct request *r)
     }
     if (get_pattern(r, &pat))
         return;
-    if (get_anchor(d, r, 1, anchor)) {
+    void *trig;
+    if (cut_anchor(d, r, anchor, &trig)) {
         fesla_pattern_free(pat);
         return;
     }
@@ -418,18 +447,18 @@ static void cmd_cut(struct daemon *d, struct request *r)
     p->wait = wait;
     p->cut_id = ++state(d)->next_cut_id;
     q->token = p->token;
+    if (trig) {
+        p->trigger = trig;
+        state(d)->trigger->bind(trig, p->token);
+    }
     supervisor_publish_state(d, NULL);
     plan_or_reuse(d, q);
 }
 
-/* Still allowed now that the plan is back? Replies and returns -1 if not. */
-static int still_allowed(struct daemon *d, struct pending *p, const struct plan_request *q)
+/* May the cut still start, with need seconds of arming left? Replies and returns -1 if not. */
+static int allowed(struct daemon *d, struct pending *p, double need)
 {
     struct request *r = &p->req;
-    if (!q->ok) {
-        reply_error(r, q->code, q->field, "%s", q->message);
-        return -1;
-    }
     if (p->aborted || d->sup.fault || !d->sup.armed_until_ns) {
         if (d->sup.fault)
             reply_error(r, "fault", NULL, "cut: refused in fault (%s)", d->sup.fault_msg);
@@ -441,7 +470,7 @@ static int still_allowed(struct daemon *d, struct pending *p, const struct plan_
                                   "aborted", "reason", "aborted before it started"));
         return -1;
     }
-    double need = q->prep->n / q->prep->opt.rate_hz + 0.05, left = supervisor_arm_remaining(d);
+    double left = supervisor_arm_remaining(d);
     if (left < need) {
         reply_error(r, "not_armed", NULL,
                     "cut: arming ends in %.3f s but the cut needs %.3f s; arm for longer", left,
@@ -451,7 +480,34 @@ static int still_allowed(struct daemon *d, struct pending *p, const struct plan_
     return 0;
 }
 
-/* The planner is back with a plan for a cut: run it if nothing changed meanwhile. */
+/* Still allowed now that the plan is back? Replies and returns -1 if not. */
+static int still_allowed(struct daemon *d, struct pending *p, const struct plan_request *q)
+{
+    if (!q->ok) {
+        reply_error(&p->req, q->code, q->field, "%s", q->message);
+        return -1;
+    }
+    return allowed(d, p, q->prep->n / q->prep->opt.rate_hz + 0.05);
+}
+
+int cuts_check_held(struct daemon *d, uint64_t token, double need_s)
+{
+    struct pending *p = pending_find(&d->pending, token);
+    if (!p)
+        return -1;
+    p->req.cmd = "cut";
+    if (allowed(d, p, need_s)) {
+        pending_drop(&d->pending, p);
+        return -1;
+    }
+    return 0;
+}
+
+static void launch(struct daemon *d, struct pending *p, struct prepared *P, json_t *facts,
+                   int64_t start_at, int64_t start_by);
+
+/* The planner is back with a plan for a cut: run it if nothing changed meanwhile (a cut with a
+ * trigger goes to the trigger, which launches it when the phase comes). */
 static void start_cut(struct daemon *d, struct pending *p, struct plan_request *q)
 {
     struct request *r = &p->req;
@@ -460,9 +516,35 @@ static void start_cut(struct daemon *d, struct pending *p, struct plan_request *
         pending_drop(&d->pending, p);
         return;
     }
+    log_debug("cut %u: planned %.3f ms after the request (plan %.3f ms%s)", p->cut_id,
+              (fesla_now_ns() - r->received_ns) * 1e-6, q->plan_ms, q->cached ? ", cached" : "");
+    if (p->trigger) {
+        if (state(d)->trigger->schedule(d, p->trigger, q->prep, plan_facts(q)))
+            pending_drop(&d->pending, p);
+        return;
+    }
+    launch(d, p, q->prep, plan_facts(q), 0, 0);
+}
+
+void cuts_launch(struct daemon *d, uint64_t token, struct prepared *P, json_t *facts,
+                 int64_t start_at_ns, int64_t start_by_ns)
+{
+    struct pending *p = pending_find(&d->pending, token);
+    if (!p) {
+        json_decref(facts);
+        return;
+    }
+    launch(d, p, P, facts, start_at_ns, start_by_ns);
+}
+
+static void launch(struct daemon *d, struct pending *p, struct prepared *P, json_t *facts,
+                   int64_t start_at, int64_t start_by)
+{
+    struct request *r = &p->req;
     struct job *j = calloc(1, sizeof *j);
     if (!j) {
         reply_error(r, "internal", NULL, "cut: out of memory");
+        json_decref(facts);
         pending_drop(&d->pending, p);
         return;
     }
@@ -471,16 +553,15 @@ static void start_cut(struct daemon *d, struct pending *p, struct plan_request *
     j->complete = cut_done;
     atomic_init(&j->abort, ABORT_NONE);
     atomic_init(&j->abort_ns, 0);
-    j->prep = q->prep;
+    j->prep = P;
     prepared_ref(j->prep);
     j->cut_id = p->cut_id;
     j->received_ns = r->received_ns;
     j->follow_tol_um = d->cfg.safety.following_tolerance_um;
-    log_debug("cut %u: planned, to the motion thread %.3f ms after the request (plan %.3f ms%s)",
-              j->cut_id, (fesla_now_ns() - r->received_ns) * 1e-6, q->plan_ms,
-              q->cached ? ", cached" : "");
+    j->start_at_ns = start_at, j->start_by_ns = start_by;
     p->kind = PENDING_JOB;
-    p->extra = plan_facts(q);
+    json_decref(p->extra);
+    p->extra = facts;
     jobs_submit(d, j);
     if (!p->wait) {
         json_t *res = json_pack("{sIss}", "cut_id", (json_int_t)p->cut_id, "status", "running");

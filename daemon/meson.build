@@ -38,6 +38,7 @@ feslad_core_src = files(
   'datapath.c',
   'session.c',
   'tracker.c',
+  'trigger.c',
   'track_thread.c',
   'track_spot.c',
   'track_osc.c',

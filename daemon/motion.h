@@ -50,6 +50,8 @@ struct job {
     uint32_t cut_id;
     int64_t received_ns;             /* CLOCK_MONOTONIC, when the request arrived */
     double follow_tol_um;
+    int64_t start_at_ns;             /* CLOCK_MONOTONIC: a phase-triggered wave starts then (0: asap) */
+    int64_t start_by_ns;             /* ... and fails rather than start later than this */
     /* results */
     int ok;
     char code[24], message[320];     /* API error when !ok */

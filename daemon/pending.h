@@ -31,6 +31,7 @@ struct pending {
     int aborted;        /* cut: aborted while still being planned (enum abort_reason) */
     uint32_t cut_id;
     json_t *extra;      /* what the reply adds (e.g. a plan's anchor and from) */
+    void *trigger;      /* cut: its phase trigger's handle (cuts.h), or NULL */
 };
 
 struct pending_list {

@@ -19,6 +19,7 @@
  * duration plus a second, right before it, and disarms after it; running a protocol with
  * cuts is the operator's consent to them.
  */
+#include "cuts.h"
 #include "feslad.h"
 #include "datapath.h"
 #include "session.h"
@@ -344,8 +345,9 @@ static void validate_next(struct daemon *d)
             return;
         }
         json_t *res = json_object_get(rep, "result");
-        if (s->kind == K_CUT)
-            s->est_s = json_number_value(json_object_get(res, "duration_s"));
+        if (s->kind == K_CUT) /* a phase-triggered cut may wait up to its timeout first */
+            s->est_s = json_number_value(json_object_get(res, "duration_s")) +
+                       trigger_wait_s(json_object_get(s->args, "trigger"));
         if (s->kind == K_ACQUIRE)
             s->est_s = json_number_value(json_object_get(res, "duration_s"));
     }

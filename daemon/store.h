@@ -59,6 +59,7 @@ struct store_track {
     int64_t t_ns;                  /* mid-exposure, Unix */
     uint8_t target;                /* 0 posterior, 1 anterior */
     uint8_t found;                 /* 0: not found in this frame (positions NaN) */
+    uint8_t moving;                /* the stage moved (a move or a cut) during the exposure */
     double x_um, y_um, z_um;       /* sample frame */
     double u_px, v_px;             /* full-sensor pixel */
     double vx_um_s, vy_um_s;

@@ -166,7 +166,7 @@ static hid_t track_type(void)
     hid_t t = H5Tcreate(H5T_COMPOUND, sizeof(struct store_track));
 #define F(name, type) H5Tinsert(t, #name, HOFFSET(struct store_track, name), type)
     F(frame, H5T_NATIVE_UINT64), F(t_s, H5T_NATIVE_DOUBLE), F(t_ns, H5T_NATIVE_INT64);
-    F(target, H5T_NATIVE_UINT8), F(found, H5T_NATIVE_UINT8);
+    F(target, H5T_NATIVE_UINT8), F(found, H5T_NATIVE_UINT8), F(moving, H5T_NATIVE_UINT8);
     F(x_um, H5T_NATIVE_DOUBLE), F(y_um, H5T_NATIVE_DOUBLE), F(z_um, H5T_NATIVE_DOUBLE);
     F(u_px, H5T_NATIVE_DOUBLE), F(v_px, H5T_NATIVE_DOUBLE);
     F(vx_um_s, H5T_NATIVE_DOUBLE), F(vy_um_s, H5T_NATIVE_DOUBLE);

@@ -315,10 +315,11 @@ static int tiff_track(struct store *s, const struct store_track *rows, size_t k,
         return -1;
     for (size_t i = 0; i < k; i++) {
         const struct store_track *r = &rows[i];
-        char line[160], num[64];
+        char line[200], num[64];
         snprintf(line, sizeof line, "{\"type\": \"track\", \"frame\": %llu, \"t_ns\": %lld, "
-                 "\"target\": \"%s\", \"found\": %s", (unsigned long long)r->frame,
-                 (long long)r->t_ns, r->target ? "anterior" : "posterior", r->found ? "true" : "false");
+                 "\"target\": \"%s\", \"found\": %s, \"moving\": %s", (unsigned long long)r->frame,
+                 (long long)r->t_ns, r->target ? "anterior" : "posterior", r->found ? "true" : "false",
+                 r->moving ? "true" : "false");
         side_line(s, line);
         const char *keys[] = {"t_s", "x_um", "y_um", "z_um", "u_px", "v_px", "vx_um_s", "vy_um_s",
                               "signal", "sigma_um", "amplitude_um", "period_s", "phase_deg"};

@@ -201,10 +201,14 @@ static int thin(const double *t, const double *y, int n, double *tt, double *yy)
     return m;
 }
 
-static void judge(struct osc_fit *f, const struct osc_limits *lim)
+/* Too weak first (a record that hardly moves is that however short), then too short. */
+static void judge(struct osc_fit *f, const struct osc_limits *lim, double ptp)
 {
     f->valid = 0;
-    if (f->span_s < lim->min_periods * f->period_s)
+    if (0.5 * ptp < lim->min_amplitude_um)
+        snprintf(f->why, sizeof f->why, "amplitude: the centrosome moved %.3g um peak to peak, "
+                 "an oscillation to phase needs %.3g um", ptp, 2 * lim->min_amplitude_um);
+    else if (f->span_s < lim->min_periods * f->period_s)
         snprintf(f->why, sizeof f->why, "%.1f s tracked, a phase needs %.3g period(s) (%.1f s)",
                  f->span_s, lim->min_periods, lim->min_periods * f->period_s);
     else if (f->amplitude_um < lim->min_amplitude_um)
@@ -241,7 +245,10 @@ int osc_fit(const double *t, const double *y, int n, double period_hint,
     for (int k = 0; k < OSC_HARMONICS; k++)
         f->a[k] = p[2 * k + 1], f->b[k] = p[2 * k + 2];
     events(f);
-    judge(f, lim);
+    double lo = INFINITY, hi = -INFINITY;
+    for (int i = 0; i < n; i++)
+        lo = fmin(lo, y[i]), hi = fmax(hi, y[i]);
+    judge(f, lim, hi - lo);
     if (P < lim->min_period_s * 1.001 || P > lim->max_period_s * 0.999) {
         f->valid = 0;
         snprintf(f->why, sizeof f->why, "no period between %g and %g s", lim->min_period_s,

@@ -63,6 +63,7 @@ struct tracker {
     pthread_t thread;
     int thread_up;
     atomic_int quit, free_on_end;
+    atomic_llong busy_from, busy_to;  /* the stage's last motion, CLOCK_MONOTONIC */
     struct acq_tap tap;
 };
 
@@ -250,12 +251,30 @@ static void detect(struct tracker *t, const struct acq_frame *f, double tf, stru
     }
 }
 
+void tracker_motion(struct tracker *t, int moving, int64_t at_ns)
+{
+    if (moving) {
+        atomic_store(&t->busy_to, INT64_MAX);
+        atomic_store(&t->busy_from, at_ns);
+    } else {
+        atomic_store(&t->busy_to, at_ns);
+    }
+}
+
+/* Did the stage move during the frame's exposure? */
+static int moved(struct tracker *t, const struct acq_frame *f)
+{
+    int64_t a = f->t_start_ns, b = a + (int64_t)(f->exposure_s * 1e9);
+    int64_t from = atomic_load(&t->busy_from), to = atomic_load(&t->busy_to);
+    return from && a <= to && b >= from;
+}
+
 static void velocities(struct tracker *t, double tf, struct track_point *pt)
 {
     static _Thread_local double tt[HIST], xx[HIST], yy[HIST];
     for (int k = 0; k < TRACK_TARGETS; k++) {
         pt[k].vel[0] = pt[k].vel[1] = NAN;
-        if (!pt[k].found)
+        if (!pt[k].found || pt[k].moving) /* blurred, and placed with a moving stage */
             continue;
         hist_add(&t->h[k], tf, pt[k].p[0], pt[k].p[1]);
         t->last_seen[k] = tf;
@@ -291,7 +310,7 @@ static void file_rows(struct tracker *t, const struct acq_frame *f, const struct
         int osc = k == TRACK_POSTERIOR && m->have_fit && m->osc.valid;
         struct store_track r = {
             f->index, f->t_camera_s + 0.5 * f->exposure_s, m->t_unix_ns, (uint8_t)k,
-            (uint8_t)p->found, p->p[0], p->p[1], p->p[2], p->u, p->v, p->vel[0], p->vel[1],
+            (uint8_t)p->found, (uint8_t)p->moving, p->p[0], p->p[1], p->p[2], p->u, p->v, p->vel[0], p->vel[1],
             p->signal, p->sigma_um, osc ? m->osc.amplitude_um : NAN, osc ? m->osc.period_s : NAN,
             osc ? osc_phase(&m->osc, m->t) : NAN};
         if (!p->found)
@@ -323,9 +342,12 @@ static void work(struct tracker *t, const struct acq_frame *f, int gen)
         m->pt[k].vel[0] = m->pt[k].vel[1] = NAN;
     if (isfinite(f->stage_um[0]) && isfinite(f->stage_um[1]))
         detect(t, f, m->t, m->pt); /* a frame whose stage is unknown cannot be placed */
+    for (int k = 0; k < TRACK_TARGETS; k++)
+        m->pt[k].moving = moved(t, f);
     velocities(t, m->t, m->pt);
     int64_t t1 = fesla_now_ns();
-    m->have_fit = m->pt[TRACK_POSTERIOR].found && fit_posterior(t, m->t, &m->osc);
+    m->have_fit = m->pt[TRACK_POSTERIOR].found && !m->pt[TRACK_POSTERIOR].moving &&
+                  fit_posterior(t, m->t, &m->osc);
     m->spot_ms = (t1 - t0) * 1e-6, m->fit_ms = (fesla_now_ns() - t1) * 1e-6;
     m->dropped = atomic_load(&t->dropped);
     file_rows(t, f, m);

@@ -27,6 +27,7 @@ struct tracking {
     uint64_t frames, found[TRACK_TARGETS];
     double spot_ms_sum, spot_ms_max, fit_ms_max;
     int gen;
+    struct job_listener jobs;  /* the stage moves: frames exposed meanwhile stay out of the record */
 };
 
 static const struct subsystem tracker_subsystem;
@@ -39,7 +40,7 @@ static json_t *point_json(const struct track_point *p)
 {
     if (!p->found)
         return json_pack("{sb}", "found", 0);
-    return json_pack("{sbsososososo}", "found", 1, "position",
+    return json_pack("{sbsbsososososo}", "found", 1, "moving", p->moving, "position",
                      json_pack("[ooo]", num(p->p[0]), num(p->p[1]), num(p->p[2])), "velocity",
                      json_pack("[oo]", num(p->vel[0]), num(p->vel[1])), "anchor",
                      json_pack("[ooo]", num(p->anchor[0]), num(p->anchor[1]), num(p->anchor[2])),
@@ -145,6 +146,26 @@ static void tracker_status(struct daemon *d, void *st, json_t *o)
     json_object_set_new(o, "track", t);
 }
 
+/* A move moves at once; a cut from its wave's start (a triggered one is held still before). */
+static void job_submitted(void *ctx, struct daemon *d, const struct job *j)
+{
+    (void)d;
+    if (j->kind != JOB_CUT)
+        tracker_motion(((struct tracking *)ctx)->t, 1, fesla_now_ns());
+}
+
+static void job_started(void *ctx, struct daemon *d, const struct job *j)
+{
+    (void)d;
+    tracker_motion(((struct tracking *)ctx)->t, 1, j->t_start_ns);
+}
+
+static void job_finished(void *ctx, struct daemon *d, const struct job *j)
+{
+    (void)d, (void)j; /* and a little for the stage to settle */
+    tracker_motion(((struct tracking *)ctx)->t, 0, fesla_now_ns() + 50000000LL);
+}
+
 static int tracker_start(struct daemon *d, void **st, char *err, size_t n)
 {
     struct tracking *s = calloc(1, sizeof *s);
@@ -160,6 +181,8 @@ static int tracker_start(struct daemon *d, void **st, char *err, size_t n)
     }
     daemon_watch(d, s->sock, -1, on_tracker, s);
     session_set_tap(d, tracker_tap(s->t));
+    s->jobs = (struct job_listener){s, job_submitted, job_started, job_finished};
+    jobs_listen(d, &s->jobs);
     *st = s;
     return 0;
 }
@@ -168,6 +191,7 @@ static void tracker_stop(struct daemon *d, void *st)
 {
     struct tracking *s = st;
     session_set_tap(d, NULL);
+    jobs_unlisten(d, &s->jobs);
     tracker_free(s->t, session_running(d));
     daemon_unwatch(d, s->sock, -1);
     struct track_msg *m;

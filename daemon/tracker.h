@@ -21,6 +21,7 @@ enum { TRACK_POSTERIOR = 0, TRACK_ANTERIOR = 1, TRACK_TARGETS = 2 };
 
 struct track_point {
     int found;
+    int moving;               /* the stage moved during the exposure: not in the record */
     double p[3];              /* sample frame, um */
     double anchor[3];         /* the stage setpoint that puts it under the focus */
     double u, v;              /* full-sensor pixel */
@@ -58,6 +59,8 @@ struct tracker *tracker_new(void *zctx, const char *endpoint, const struct calib
 const struct acq_tap *tracker_tap(struct tracker *t);
 int tracker_gen(struct tracker *t);
 double tracker_run_interval(struct tracker *t);
+/* The stage moves from at_ns on (a move, a cut's wave), or (moving 0) stopped at at_ns. */
+void tracker_motion(struct tracker *t, int moving, int64_t at_ns);
 /* Stop the thread; the memory lives on while an acquisition may still ask for rows (then
  * the tap's end() frees it). */
 void tracker_free(struct tracker *t, int acquisition_running);

@@ -159,8 +159,21 @@ class Client:
     def disarm(self):
         return self.call("disarm")
 
-    def cut(self, pattern, anchor, wait=True, timeout=None):
-        return self.call("cut", timeout=timeout, pattern=pattern, anchor=anchor, wait=wait)
+    def cut(self, pattern, anchor=None, wait=True, timeout=None, trigger=None):
+        """A cut at anchor ({"stage": [x, y, z]} or {"pixel": [u, v]}), or with trigger
+        ({"phase": "T_m"|"T_p"|degrees, "target": "posterior", "timeout_s": s}) on the tracked
+        posterior centrosome at that phase of its oscillation (docs/tracking.md)."""
+        args = {"pattern": pattern, "wait": wait}
+        if anchor is not None:
+            args["anchor"] = anchor
+        if trigger is not None:
+            args["trigger"] = trigger
+        return self.call("cut", timeout=timeout, **args)
+
+    def cut_at_phase(self, pattern, phase="T_m", timeout_s=60, wait=True, timeout=None):
+        """A phase-triggered cut on the posterior centrosome (see cut)."""
+        return self.cut(pattern, wait=wait, timeout=timeout,
+                        trigger={"phase": phase, "target": "posterior", "timeout_s": timeout_s})
 
     def abort(self):
         return self.call("abort")
