@@ -345,9 +345,8 @@ static void validate_next(struct daemon *d)
             return;
         }
         json_t *res = json_object_get(rep, "result");
-        if (s->kind == K_CUT) /* a phase-triggered cut may wait up to its timeout first */
-            s->est_s = json_number_value(json_object_get(res, "duration_s")) +
-                       trigger_wait_s(json_object_get(s->args, "trigger"));
+        if (s->kind == K_CUT)
+            s->est_s = json_number_value(json_object_get(res, "duration_s"));
         if (s->kind == K_ACQUIRE)
             s->est_s = json_number_value(json_object_get(res, "duration_s"));
     }
@@ -528,7 +527,9 @@ static int step_progress(struct daemon *d, struct step *s)
         return 0;
     case K_CUT:
         if (P->phase == 0) {
-            call(d, "arm", json_pack("{sf}", "seconds", fmin(s->est_s + 1.0, d->cfg.safety.max_arm_s)), 0);
+            /* a phase-triggered cut may wait up to its timeout first */
+            double wait = trigger_wait_s(json_object_get(s->args, "trigger"));
+            call(d, "arm", json_pack("{sf}", "seconds", fmin(s->est_s + wait + 1.0, d->cfg.safety.max_arm_s)), 0);
         } else if (P->phase == 1) {
             json_t *a = json_deep_copy(s->args);
             json_object_set_new(a, "wait", json_true());

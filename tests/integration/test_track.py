@@ -47,23 +47,28 @@ def test_hdf5_tracks_and_events():
         evs = [e for t, e in events(sub, timeout=4) if t == "track"]
         wait_done(d)
         assert len(evs) > 20, len(evs)
-        for e in evs:
+        still = [e for e in evs if not e["posterior"].get("moving")]
+        assert len(still) > 15, len(still)
+        for e in still:  # a frame exposed while the stage jumped may show a double spot
             check_point(e["posterior"], 0, 0.15)
             check_point(e["anterior"], -12, 0.2)
-        us = [e["posterior"]["pixel"][0] for e in evs]
+        us = [e["posterior"]["pixel"][0] for e in still]
         assert max(us) - min(us) > 6, (min(us), max(us))  # it did move in the picture
         with h5py.File(r["path"], "r") as f:
             tr, fr = f["tracks"][:], f["frames"][:]
             exposure = json.loads(f.attrs["acquisition"])["exposure_s"]
         post, ant = tr[tr["target"] == 0], tr[tr["target"] == 1]
         assert len(post) == len(ant) and len(post) >= 0.9 * len(fr), (len(post), len(fr))
-        assert post["found"].all() and ant["found"].all()
+        assert post["moving"].any() and not post["moving"].all()
+        st = post["moving"] == 0
+        assert post["found"][st].all() and ant["found"][ant["moving"] == 0].all()
         idx = {int(i): k for k, i in enumerate(fr["index"])}
         for row in post:  # aligned with /frames: mid-exposure of the same frame
             k = idx[int(row["frame"])]
             assert abs(row["t_s"] - (fr["t_camera_s"][k] + exposure / 2)) < 1e-9
             assert abs(row["t_ns"] - (fr["t_host_ns"][k] + exposure / 2 * 1e9)) < 2e6
         # smooth: a quadratic through 1 s windows leaves little (the twin moves smoothly)
+        post = post[st]
         t, y = post["t_s"], post["y_um"]
         res = []
         for a in range(0, len(t) - 20, 10):

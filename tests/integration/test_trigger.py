@@ -10,6 +10,7 @@ delivery had; a held cut ends without firing when the track is lost or it is abo
 protocol runs a triggered cut; feslactl cut --at-phase. No timing is asserted: a motion thread
 too slow to start on time must fail the cut without firing, which is also accepted.
 """
+import glob
 import json
 import os
 import subprocess
@@ -174,6 +175,25 @@ def test_protocol_and_feslactl():
         d.ok("acquire.stop")
 
 
+def test_figure1_protocols_validate():
+    here = os.path.dirname(os.path.abspath(__file__))
+    paths = sorted(glob.glob(os.path.join(here, "..", "..", "client", "protocols", "figure1", "*.json")))
+    assert len(paths) == 5, paths
+    with Daemon() as d:
+        for path in paths:
+            with open(path) as f:
+                proto = json.load(f)
+            text = json.dumps(proto).replace("{path}", "fig1/x.h5")
+            r = d.ok("protocol.run", protocol=json.loads(text), dry_run=True)
+            cuts = [s for s in r["timeline"] if s["kind"] == "cut"]
+            if "uncut" in path:
+                assert not cuts, path
+                continue
+            assert len(cuts) == 1 and cuts[0]["args"]["trigger"]["phase"] in ("T_m", "T_p"), (path, cuts)
+            assert 0 < cuts[0]["duration_s"] < 5, cuts
+
+
 if __name__ == "__main__":
     run_tests([test_refusals, test_weak_oscillation_is_refused, test_cuts_at_phases,
-               test_held_cut_ends_without_firing, test_protocol_and_feslactl])
+               test_held_cut_ends_without_firing, test_protocol_and_feslactl,
+               test_figure1_protocols_validate])

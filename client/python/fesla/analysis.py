@@ -18,7 +18,7 @@ import json
 
 import numpy as np
 
-__all__ = ["load", "velocity", "delta_vy", "fit_oscillation", "phase_at", "mean_sem"]
+__all__ = ["load", "velocity", "delta_vy", "controls", "fit_oscillation", "phase_at", "mean_sem"]
 
 WINDOW_S = 2.7
 
@@ -57,6 +57,31 @@ def delta_vy(run, window_s=WINDOW_S, status=("done",)):
         vb = velocity(run["t"], run["y"], c["t_start"] - window_s, c["t_start"])
         va = velocity(run["t"], run["y"], c["t_end"], c["t_end"] + window_s)
         out.append(dict(c, v_before=vb, v_after=va, delta_vy=va - vb))
+    return out
+
+
+def controls(run, phase_deg, tau_w, window_s=WINDOW_S, skip_s=5.0):
+    """Uncut controls: every moment of the track at this phase (0 T_p, 90 T_m) with room for
+    both windows, each treated as a cut of duration tau_w centred on it (as a triggered cut's
+    delivery is). The phase comes from a fit of the whole record after its first skip_s."""
+    t, y = run["t"], run["y"]
+    keep = t >= t[0] + skip_s
+    fit = fit_oscillation(t[keep], y[keep])
+    ev, P = fit["events"], fit["period_s"]
+    k = int(phase_deg // 90) % 4
+    off = ev[k] + (phase_deg / 90.0 - int(phase_deg // 90)) * (ev[k + 1] - ev[k])
+    first = fit["t_peak"] + off
+    first -= np.ceil((first - t[keep][0]) / P) * P
+    out = []
+    m = first
+    while m < t[-1]:
+        t0, t1 = m - tau_w / 2, m + tau_w / 2
+        if t0 - window_s >= t[keep][0] and t1 + window_s <= t[-1]:
+            vb = velocity(t, y, t0 - window_s, t0)
+            va = velocity(t, y, t1, t1 + window_s)
+            out.append({"t_phase": m, "t_start": t0, "t_end": t1, "v_before": vb, "v_after": va,
+                        "delta_vy": va - vb, "period_s": P, "amplitude_um": fit["amplitude_um"]})
+        m += P
     return out
 
 
