@@ -10,7 +10,7 @@
 void osc_limits_default(struct osc_limits *l)
 {
     *l = (struct osc_limits){.min_amplitude_um = 0.5, .min_periods = 1.0, .max_resid = 0.25,
-                             .min_period_s = 2, .max_period_s = 300};
+                             .min_period_s = 2, .max_period_s = 300, .min_record_s = 5};
 }
 
 /* Least squares of y on [1, cos k w s, sin k w s] (k <= h), s = t - t_ref. Returns the mean
@@ -201,11 +201,15 @@ static int thin(const double *t, const double *y, int n, double *tt, double *yy)
     return m;
 }
 
-/* Too weak first (a record that hardly moves is that however short), then too short. */
+/* A record of a few seconds says nothing; a longer one that hardly moves is too weak however
+ * long its period might be; then it must cover a period, and be a steady oscillation. */
 static void judge(struct osc_fit *f, const struct osc_limits *lim, double ptp)
 {
     f->valid = 0;
-    if (0.5 * ptp < lim->min_amplitude_um)
+    if (f->span_s < lim->min_record_s)
+        snprintf(f->why, sizeof f->why, "%.1f s tracked, a phase needs at least %.3g s and a "
+                 "whole period", f->span_s, lim->min_record_s);
+    else if (0.5 * ptp < lim->min_amplitude_um)
         snprintf(f->why, sizeof f->why, "amplitude: the centrosome moved %.3g um peak to peak, "
                  "an oscillation to phase needs %.3g um", ptp, 2 * lim->min_amplitude_um);
     else if (f->span_s < lim->min_periods * f->period_s)

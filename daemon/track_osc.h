@@ -22,6 +22,7 @@
 struct osc_limits {
     double min_amplitude_um;    /* half the peak-to-trough, below which there is no phase */
     double min_periods;         /* of record needed (1: a whole period) */
+    double min_record_s;        /* and at least this long, before weakness is judged */
     double max_resid;           /* residual rms over the amplitude, above which: no phase */
     double min_period_s, max_period_s;
 };
