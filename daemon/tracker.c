@@ -39,7 +39,7 @@ static json_t *num(double v) { return isfinite(v) ? json_real(v) : json_null(); 
 static json_t *point_json(const struct track_point *p)
 {
     if (!p->found)
-        return json_pack("{sb}", "found", 0);
+        return json_pack("{sbsb}", "found", 0, "moving", p->moving);
     return json_pack("{sbsbsososososo}", "found", 1, "moving", p->moving, "position",
                      json_pack("[ooo]", num(p->p[0]), num(p->p[1]), num(p->p[2])), "velocity",
                      json_pack("[oo]", num(p->vel[0]), num(p->vel[1])), "anchor",
