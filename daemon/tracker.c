@@ -27,6 +27,7 @@ struct tracking {
     uint64_t frames, found[TRACK_TARGETS];
     double spot_ms_sum, spot_ms_max, fit_ms_max;
     int gen;
+    int64_t last_arrival_ns;   /* when the newest result came */
     struct job_listener jobs;  /* the stage moves: frames exposed meanwhile stay out of the record */
 };
 
@@ -101,6 +102,7 @@ static void on_tracker(struct daemon *d, void *ctx)
             continue;
         }
         keep(s, m);
+        s->last_arrival_ns = fesla_now_ns();
         publish(d, "track", msg_json(m));
     }
 }
@@ -124,6 +126,12 @@ const struct track_msg *tracker_before(struct daemon *d, double t)
             return m;
     }
     return NULL;
+}
+
+double tracker_quiet_s(struct daemon *d)
+{
+    struct tracking *s = state(d);
+    return s && s->last_arrival_ns ? (fesla_now_ns() - s->last_arrival_ns) * 1e-9 : INFINITY;
 }
 
 double tracker_interval_s(struct daemon *d)

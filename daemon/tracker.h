@@ -47,6 +47,8 @@ struct daemon;
  * whose frame is no later than t (NULL if none is kept that old). */
 const struct track_msg *tracker_latest(struct daemon *d);
 const struct track_msg *tracker_before(struct daemon *d, double t);
+/* Seconds since the last result came from the tracker thread (INFINITY if none). */
+double tracker_quiet_s(struct daemon *d);
 /* The frame interval of the running acquisition (s), 0 if none. */
 double tracker_interval_s(struct daemon *d);
 

@@ -27,7 +27,9 @@
 #define LEAD_NS 300000000LL /* the motion thread gets the cut this long before its wave starts */
 #define PLAN_ALLOW_S 1.0    /* the first prediction leaves this long for planning */
 #define HELD 16
-#define LOST_S 1.0          /* a posterior not found for this long is not tracked */
+#define LOST_S 1.0          /* a fit is looked for this far back from the newest position */
+#define LOST_FRAMES 10      /* a posterior not found in this many frames is not tracked */
+#define STALL_S 2.0         /* no frame from the tracker for this long: not tracked */
 
 struct trig {
     int used, dry, launched;
@@ -68,12 +70,20 @@ static const struct track_msg *trackable(struct daemon *d, const char **code, ch
                  "acquisition)");
         return NULL;
     }
+    double quiet = tracker_quiet_s(d);
+    if (quiet > STALL_S) {
+        snprintf(why, n, "trigger: the tracker has had no frame for %.1f s", quiet);
+        return NULL;
+    }
+    /* lost: not in any of the last LOST_FRAMES frames the tracker took (however late the
+     * camera delivers them, a stale position is still a position on the fitted cycle) */
     const struct track_msg *seen = m;
-    for (double t = m->t; seen && !seen->pt[TRACK_POSTERIOR].found; t = seen->t - 1e-6)
-        seen = tracker_before(d, t);
-    if (!seen || now_s() - seen->t > LOST_S) {
-        snprintf(why, n, "trigger: the posterior centrosome is lost (not found for %.1f s)",
-                 seen ? now_s() - seen->t : INFINITY);
+    int k = 0;
+    for (; seen && !seen->pt[TRACK_POSTERIOR].found && k < LOST_FRAMES; k++)
+        seen = tracker_before(d, seen->t - 1e-6);
+    if (!seen || !seen->pt[TRACK_POSTERIOR].found) {
+        snprintf(why, n, "trigger: the posterior centrosome is lost (not found in the last %d "
+                 "frames)", k);
         return NULL;
     }
     const struct track_msg *fit = seen; /* frames exposed while the stage moved have no fit */
