@@ -65,11 +65,12 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
 {
     struct instrument *in = r->in;
     instrument_beam_safe(in);
+    int64_t off = fesla_now_ns(); /* the beam is off by now */
     struct fesla_derr e;
     in->stage->ops->abort(in->stage, &e);
     if (r->t_start) {
         long long when = atomic_load(&r->j->abort_ns); /* the control thread may have been first */
-        double t = ((when ? when : fesla_now_ns()) - r->t_start) * 1e-9;
+        double t = ((when && when < off ? when : off) - r->t_start) * 1e-9;
         if (!r->gate_failed && r->dl.r.stop_at_s > t) /* nothing passes the picker after this */
             r->dl.r.stop_at_s = t;
         /* a failed picker is not trusted to have closed: the record follows the gate line, which

@@ -64,7 +64,7 @@ struct job {
     fesla_placement_stats measured;
     int64_t pulses_counted;          /* by the picker, -1 if it cannot count */
     int64_t last_pulse_ns;           /* CLOCK_MONOTONIC of the last pulse the picker logged, 0 */
-    atomic_llong abort_ns;           /* when the control thread stopped the beam, 0 */
+    atomic_llong abort_ns;           /* when the control thread had stopped the beam, 0 */
     double first_pulse_s, last_pulse_s; /* reconstructed, s from the start */
     double (*trace)[6];              /* t_s, x, y, z (sample frame), gate, shutter as acted */
     size_t ntrace;

@@ -72,17 +72,25 @@ void supervisor_publish_state(struct daemon *d, const char *reason)
 
 void supervisor_abort(struct daemon *d, int reason)
 {
-    if (d->job) { /* the moment of the decision, for the record */
-        long long zero = 0;
-        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, fesla_now_ns());
-    }
-    /* the light first, from this thread, without waiting for the motion thread */
-    instrument_beam_safe(&d->in);
-    if (d->job) {
+    /* Two barriers: the motion thread (real-time, polling every few ms) trips on the flag, and
+     * this thread stops the light itself without waiting for it. The flag goes first, so a
+     * control thread held up here (a loaded machine, a page fault) still has the motion thread
+     * close the beam. */
+    if (d->job)
         atomic_store(&d->job->abort, reason);
+    int64_t t0 = fesla_now_ns();
+    instrument_beam_safe(&d->in);
+    int64_t t1 = fesla_now_ns();
+    if (d->job) {
+        /* for the record: by this moment the beam was off (nothing passes the picker later);
+         * the motion thread may have stopped it earlier, and then it keeps its own time */
+        long long zero = 0;
+        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, t1);
         if (d->job->kind != JOB_CLEAR_FAULT) /* a cut, a move, an identification's wave */
             d->in.stage->ops->safe(d->in.stage);
     }
+    if (t1 - t0 > 5000000)
+        log_warn("abort: closing the beam took %.1f ms (the control thread was held up)", (t1 - t0) * 1e-6);
     for (struct pending *p = d->pending.head; p; p = p->next)
         if (p->kind == PENDING_CUT_PLAN)
             p->aborted = reason;
