@@ -995,6 +995,18 @@ static int cmd_stage(int argc, char **argv)
 
 static void show_calibrate(json_t *r)
 {
+    json_t *fp = json_object_get(r, "focus_pixel");
+    if (fp) {
+        json_t *was = json_object_get(r, "was"), *off = json_object_get(r, "burn_at"), *aim = json_object_get(r, "aimed_at");
+        printf("focus pixel %.3f, %.3f (was %.3f, %.3f): the burn aimed at %.2f, %.2f landed at %.2f, %.2f "
+               "(snr %.0f)\nin use now; saved as %s\nfor feslad.conf:\n%s",
+               json_number_value(json_array_get(fp, 0)), json_number_value(json_array_get(fp, 1)),
+               json_number_value(json_array_get(was, 0)), json_number_value(json_array_get(was, 1)),
+               json_number_value(json_array_get(aim, 0)), json_number_value(json_array_get(aim, 1)),
+               json_number_value(json_array_get(off, 0)), json_number_value(json_array_get(off, 1)),
+               json_number_value(json_object_get(r, "snr")), str(r, "file"), str(r, "config"));
+        return;
+    }
     json_t *drift = json_object_get(r, "drift_px");
     printf("%.6g um per pixel, image at %.3f deg%s; residual %.3g px rms (max %.3g), drift %.3g px\n",
            json_number_value(json_object_get(r, "um_per_pixel")),
@@ -1016,14 +1028,28 @@ static int cmd_calibrate(int argc, char **argv)
         "                          [--max-residual PX]\n"
         "  Move the stage in a small circle about where it is (beam safe; refused while armed or\n"
         "  recording), register the images and use the measured um per pixel, image rotation and\n"
-        "  mirror at once; the result is saved in data_dir/calibration with its date and residuals.\n";
+        "  mirror at once; the result is saved in data_dir/calibration with its date and residuals.\n"
+        "       feslactl calibrate --focus-at U,V [--burn UM] [--frames N]\n"
+        "  The laser's focus pixel instead, by a test burn (a ring of UM, 2) at sensor pixel U,V of\n"
+        "  a uniform fluorescent slide, found in the image; needs the laser armed.\n";
     static const struct { const char *flag, *key; } F[] = {
         {"--step", "step_um"}, {"--frames", "frames"}, {"--exposure", "exposure_ms"},
-        {"--em-gain", "em_gain"}, {"--max-residual", "max_residual_px"}, {NULL, NULL}};
+        {"--em-gain", "em_gain"}, {"--max-residual", "max_residual_px"}, {"--burn", "burn_um"},
+        {NULL, NULL}};
     if (wants_help(argc, argv))
         return printf("%s", H), 0;
     json_t *args = json_object();
     for (int i = 1; i < argc; i++) {
+        double uv[2];
+        if (!strcmp(argv[i], "--focus-at")) {
+            const char *v = opt(argc, argv, &i, "calibrate");
+            if (!v || parse_list(v, uv, 2)) {
+                json_decref(args);
+                return usage_error("calibrate", "--focus-at: give U,V (got %s)", v ? v : "nothing");
+            }
+            json_object_set_new(args, "focus_at", json_pack("[ff]", uv[0], uv[1]));
+            continue;
+        }
         int k = 0;
         while (F[k].flag && strcmp(argv[i], F[k].flag))
             k++;

@@ -18,7 +18,8 @@ static int yield(struct motion_ctx *c, struct job *j)
 {
     if (atomic_load(&j->abort))
         return job_error(j, "aborted", "stopped by an abort"), -1;
-    if (atomic_load(&c->m->armed_until_ns))
+    /* the focus burn films while armed, on purpose; the camera's calibration never is */
+    if (((struct calibrate_job *)j)->mode == CAL_CAMERA && atomic_load(&c->m->armed_until_ns))
         return job_error(j, "busy", "stopped: the laser was armed (calibrate before arming)"), -1;
     return 0;
 }
@@ -56,7 +57,8 @@ static int film(struct motion_ctx *c, struct calibrate_job *cj, int64_t after, u
     struct fesla_camera *cam = c->m->in->camera;
     size_t npx = (size_t)cj->width * cj->height;
     memset(img, 0, npx * sizeof *img);
-    int64_t until = fesla_now_ns() + (int64_t)((cj->frames * cj->cam.interval_s + 5) * 1e9);
+    /* a camera that stopped sending (not one that is slow under load) */
+    int64_t until = fesla_now_ns() + (int64_t)((cj->frames * cj->cam.interval_s * 4 + 20) * 1e9);
     for (int got = 0; got < cj->frames;) {
         if (yield(c, &cj->job))
             return -1;
@@ -138,7 +140,11 @@ void calibrate_run(struct motion_ctx *c, struct job *j)
         job_error(j, "internal", "out of memory for %zu-pixel images", npx);
     else if ((rc = cam->ops->configure(cam, &cj->cam, &e)) || (rc = cam->ops->start(cam, 0, &e)))
         fail(c, j, rc, "camera", &e);
-    else {
+    else if (cj->mode == CAL_FILM) {
+        if (!film(c, cj, fesla_now_ns(), buf, imgs[0]))
+            cj->image = imgs[0], imgs[0] = NULL;
+        cam->ops->stop(cam, &e);
+    } else {
         int toured = !tour(c, cj, buf, imgs);
         cam->ops->stop(cam, &e);
         if (toured)
@@ -147,6 +153,6 @@ void calibrate_run(struct motion_ctx *c, struct job *j)
     free(buf);
     for (int i = 0; i < CAL_POINTS + 2; i++)
         free(imgs[i]);
-    if (!j->fault) /* back where it was, whatever happened */
+    if (!j->fault && cj->mode == CAL_CAMERA) /* back where it was, whatever happened */
         c->m->in->stage->ops->move(c->m->in->stage, cj->centre, &e);
 }

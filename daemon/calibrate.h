@@ -7,6 +7,9 @@
  * sample that moved meanwhile shows as drift; then registers every image against the first
  * and fits the map (register.h). It owns the camera for its run (the command refuses
  * acquisitions meanwhile) and touches no beam device but to keep them safe.
+ *
+ * Film (CAL_FILM): the mean of `frames` frames where the stage is, into image; the focus burn
+ * (cmd_calibrate.c) films before and after its test burn.
  */
 #ifndef FESLAD_CALIBRATE_H
 #define FESLAD_CALIBRATE_H
@@ -16,9 +19,12 @@
 
 #define CAL_POINTS 8
 
+enum calibrate_mode { CAL_CAMERA = 0, CAL_FILM };
+
 struct calibrate_job {
     struct job job;                  /* first: the motion thread and jobs.c see a job */
     /* in */
+    int mode;                        /* enum calibrate_mode */
     double centre[3];                /* stage frame: where it starts and ends */
     double step_um;
     int frames;                      /* averaged per position */
@@ -30,6 +36,7 @@ struct calibrate_job {
     double drift_px[2];              /* the image back at the start against the first */
     struct register_fit fit;
     int width, height;
+    float *image;                    /* CAL_FILM: width x height, the command's to free */
 };
 
 /* The job's run() (motion thread). */

@@ -19,7 +19,7 @@ struct calibration {
     double M[4];            /* image (u, v) -> stage (x, y) directions */
     double um_per_pixel;
     double focus_px[2];
-    char source[320];       /* "config", or the file calibration.run wrote */
+    char source[1200];      /* "config", or the file calibration.run wrote */
     char date[32];          /* of the measurement; "" for the config */
     double residual_px;     /* the measurement's */
 };

@@ -198,3 +198,103 @@ int register_fit(const double (*ds)[2], const double (*du)[2], int n, struct reg
     out->residual_max_px = worst;
     return 0;
 }
+
+/* ---- the burn's spot ----------------------------------------------------------------------- */
+
+static int cmp_float(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return (x > y) - (x < y);
+}
+
+/* Median and robust spread of v (sorted in place). */
+static void robust(float *v, size_t n, double *median, double *sigma)
+{
+    qsort(v, n, sizeof *v, cmp_float);
+    *median = n ? v[n / 2] : 0;
+    for (size_t i = 0; i < n; i++)
+        v[i] = fabsf(v[i] - (float)*median);
+    qsort(v, n, sizeof *v, cmp_float);
+    *sigma = n ? 1.4826 * v[n / 2] : 0;
+}
+
+/* The b x b box with the largest sum of d; its centre (pixel coordinates) into c. */
+static void darkest_box(const float *d, int w, int h, int b, double *best_sum, double c[2])
+{
+    double *sat = calloc((size_t)(w + 1) * (h + 1), sizeof *sat);
+    *best_sum = -1e300;
+    c[0] = w / 2.0, c[1] = h / 2.0;
+    if (!sat)
+        return;
+#define II(x, y) sat[(size_t)(y) * (w + 1) + (x)]
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            II(x + 1, y + 1) = d[(size_t)y * w + x] + II(x, y + 1) + II(x + 1, y) - II(x, y);
+    for (int y = 0; y + b <= h; y++)
+        for (int x = 0; x + b <= w; x++) {
+            double s = II(x + b, y + b) - II(x, y + b) - II(x + b, y) + II(x, y);
+            if (s > *best_sum)
+                *best_sum = s, c[0] = x + b / 2.0, c[1] = y + b / 2.0;
+        }
+#undef II
+    free(sat);
+}
+
+/* Sum of d - bg (clip: of max(d - bg, 0)) and its first moments over pixels within r
+ * (Chebyshev) of c. */
+static double moments(const float *d, int w, int h, const double c[2], double r, double bg, int clip,
+                      double m[2])
+{
+    double s = 0;
+    m[0] = m[1] = 0;
+    for (int y = (int)floor(c[1] - r); y <= (int)ceil(c[1] + r); y++)
+        for (int x = (int)floor(c[0] - r); x <= (int)ceil(c[0] + r); x++) {
+            if (x < 0 || y < 0 || x >= w || y >= h || fabs(x + 0.5 - c[0]) > r || fabs(y + 0.5 - c[1]) > r)
+                continue;
+            double v = d[(size_t)y * w + x] - bg;
+            if (v > 0 || !clip)
+                s += v, m[0] += v * (x + 0.5), m[1] += v * (y + 0.5);
+        }
+    return s;
+}
+
+int register_spot(const float *before, const float *after, int w, int h, double side_px,
+                  struct register_spot *out)
+{
+    size_t n = (size_t)w * h;
+    float *d = malloc(n * sizeof *d), *tmp = malloc(n * sizeof *tmp);
+    if (!d || !tmp)
+        return free(d), free(tmp), -1;
+    for (size_t i = 0; i < n; i++)
+        d[i] = tmp[i] = before[i] - after[i];
+    double bg, sigma, peak, c[2], m[2];
+    robust(tmp, n, &bg, &sigma);
+    int b = (int)fmax(3, lround(side_px));
+    darkest_box(d, w, h, b, &peak, c);
+    out->snr = sigma > 0 ? (peak - bg * b * b) / (sigma * b) : 0;
+    /* the centroid of the darkening in a window about the estimate: noise's share is spread
+     * evenly about the window's centre, so recentring converges on the spot's */
+    double r = 0.75 * b;
+    for (int round = 0; round < 20; round++) {
+        double s = moments(d, w, h, c, r, bg, 0, m);
+        if (!(s > 0))
+            break;
+        double nc[2] = {m[0] / s, m[1] / s}, moved = hypot(nc[0] - c[0], nc[1] - c[1]);
+        c[0] = nc[0], c[1] = nc[1];
+        if (moved < 1e-3)
+            break;
+    }
+    double inner = moments(d, w, h, c, 0.75 * b, bg, 0, m), outer = moments(d, w, h, c, 1.5 * b, bg, 0, m);
+    out->compact = outer > 0 ? inner / outer : 0;
+    /* the darkest box elsewhere (3 sides away): a second mark nearly as dark is ambiguous */
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            if (fabs(x + 0.5 - c[0]) < 3 * b && fabs(y + 0.5 - c[1]) < 3 * b)
+                d[(size_t)y * w + x] = (float)bg;
+    double second, c2[2];
+    darkest_box(d, w, h, b, &second, c2);
+    out->next = (second - bg * b * b) / fmax(peak - bg * b * b, 1e-300);
+    out->at[0] = c[0], out->at[1] = c[1];
+    free(d), free(tmp);
+    return 0;
+}

@@ -35,4 +35,18 @@ struct register_fit {
 /* n >= 2 pairs; -1 if the offsets do not span the plane. */
 int register_fit(const double (*ds)[2], const double (*du)[2], int n, struct register_fit *out);
 
+/* The dark spot a test burn left (before - after), a square of about side px: the box of that
+ * side that darkened most, refined to the centroid of the darkening about it (above the
+ * background of a ring around it, recentred until it stays). snr: the spot's darkening over
+ * the noise of one box; compact: the share of the darkening within 3 sides that lies within
+ * 1.5 (a fibre severed beyond the spot spreads it: far from 1); next: the darkest box 3 sides
+ * or more away against this one (another mark, or a streak: near 1). 0, or -1 when out of
+ * memory. */
+struct register_spot {
+    double at[2];             /* pixel coordinates: pixel i spans [i, i + 1) */
+    double snr, compact, next;
+};
+int register_spot(const float *before, const float *after, int w, int h, double side_px,
+                  struct register_spot *out);
+
 #endif

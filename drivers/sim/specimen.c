@@ -10,7 +10,9 @@
  * in simulated time. The static one (SPECIMEN_EMBRYO) never moves: each centrosome has 600
  * astral microtubules of fixed random lengths; every delivered pulse marks its voxel in a 3-D
  * grid and a microtubule through a marked voxel is severed there for good (its plus-end part
- * goes dark), so a cut stays visible.
+ * goes dark), so a cut stays visible. In both, a burnt voxel is bleached: the diffuse
+ * fluorescence there keeps a third of its light, so a test burn leaves a dark spot where the
+ * laser's focus was.
  *
  * Rendering is only what is seen: a texture of photon rates for the current focal plane is
  * built for the region the ROI shows (plus a margin for stage motion) and cached by focus and
@@ -27,7 +29,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define GRID 0.2 /* ablation grid cell, um */
+#define EMBRYO_GRID 0.2 /* ablation grid cell of the embryos, um */
+#define SLIDE_GRID 0.1 /* and of a slide, where a burn's centre is measured to a tenth of a pixel */
 
 struct mt {
     double c[3], d[3]; /* start (centrosome) and unit direction */
@@ -43,7 +46,8 @@ struct specimen {
     double centro[2][3];
     struct twin_embryo *twin;
     /* ablation grid over the embryo's bounding box (static embryo) */
-    double lo[3];
+    double lo[3], cell;
+    double burnt_lo[2], burnt_hi[2]; /* lateral bounds of what was marked */
     int nx, ny, nz;
     uint8_t *abl;
     uint64_t version;
@@ -90,11 +94,21 @@ static int static_embryo(struct specimen *s, uint64_t seed)
         m->len = m->cut = L * (i % 2 ? 0.55 : 1.0);
         m->bright = 1.2;
     }
+    return 0;
+}
+
+/* The ablation grid over the embryo's bounding box (a slide's: 80 x 80 x 8 um about the
+ * origin, finer): what the laser has burnt. */
+static int ablation_grid(struct specimen *s)
+{
+    static const double SLIDE_LO[3] = {-40, -40, -4}, SLIDE_R[3] = {40, 40, 4};
+    int slide = s->kind == SPECIMEN_FLAT;
+    double cell = s->cell = slide ? SLIDE_GRID : EMBRYO_GRID;
     for (int k = 0; k < 3; k++)
-        s->lo[k] = EMB_C[k] - EMB_R[k] - 1;
-    s->nx = (int)ceil((2 * EMB_R[0] + 2) / GRID);
-    s->ny = (int)ceil((2 * EMB_R[1] + 2) / GRID);
-    s->nz = (int)ceil((2 * EMB_R[2] + 2) / GRID);
+        s->lo[k] = slide ? SLIDE_LO[k] : EMB_C[k] - EMB_R[k] - 1;
+    s->nx = (int)ceil((2 * (slide ? SLIDE_R[0] : EMB_R[0] + 1)) / cell);
+    s->ny = (int)ceil((2 * (slide ? SLIDE_R[1] : EMB_R[1] + 1)) / cell);
+    s->nz = (int)ceil((2 * (slide ? SLIDE_R[2] : EMB_R[2] + 1)) / cell);
     s->abl = calloc((size_t)s->nx * s->ny * s->nz / 8 + 1, 1);
     return s->abl ? 0 : -1;
 }
@@ -110,9 +124,11 @@ struct specimen *specimen_new(int kind, double flat_rate, uint64_t seed,
     double cs[2][3] = {{-12, 0, 0}, {0, 0, 0}};
     memcpy(s->centro, cs, sizeof cs);
     int rc = 0;
-    if (kind == SPECIMEN_EMBRYO)
+    if (kind != SPECIMEN_DARK) /* a flat field is a fluorescent slide: it bleaches too */
+        rc = ablation_grid(s);
+    if (!rc && kind == SPECIMEN_EMBRYO)
         rc = static_embryo(s, seed);
-    else if (kind == SPECIMEN_TWIN) {
+    else if (!rc && kind == SPECIMEN_TWIN) {
         struct specimen_twin_opts d;
         if (!twin)
             specimen_twin_opts_default(&d), twin = &d;
@@ -137,38 +153,49 @@ void specimen_free(struct specimen *s)
 
 static bool marked(const struct specimen *s, const double p[3])
 {
-    int i = (int)((p[0] - s->lo[0]) / GRID), j = (int)((p[1] - s->lo[1]) / GRID),
-        k = (int)((p[2] - s->lo[2]) / GRID);
+    double cell = s->cell;
+    int i = (int)((p[0] - s->lo[0]) / cell), j = (int)((p[1] - s->lo[1]) / cell),
+        k = (int)((p[2] - s->lo[2]) / cell);
     if (i < 0 || j < 0 || k < 0 || i >= s->nx || j >= s->ny || k >= s->nz)
         return false;
     size_t b = ((size_t)k * s->ny + j) * s->nx + i;
     return s->abl[b >> 3] & (1u << (b & 7));
 }
 
-static void mark_static(struct specimen *s, const double (*q)[3], size_t n, double lateral,
-                        double axial)
+static void mark(struct specimen *s, const double (*q)[3], size_t n, double lateral, double axial)
 {
+    double cell = s->cell;
     double a = lateral / 2, c = axial / 2;
     for (size_t p = 0; p < n; p++) {
-        int i0 = (int)floor((q[p][0] - a - s->lo[0]) / GRID), i1 = (int)ceil((q[p][0] + a - s->lo[0]) / GRID);
-        int j0 = (int)floor((q[p][1] - a - s->lo[1]) / GRID), j1 = (int)ceil((q[p][1] + a - s->lo[1]) / GRID);
-        int k0 = (int)floor((q[p][2] - c - s->lo[2]) / GRID), k1 = (int)ceil((q[p][2] + c - s->lo[2]) / GRID);
+        int i0 = (int)floor((q[p][0] - a - s->lo[0]) / cell), i1 = (int)ceil((q[p][0] + a - s->lo[0]) / cell);
+        int j0 = (int)floor((q[p][1] - a - s->lo[1]) / cell), j1 = (int)ceil((q[p][1] + a - s->lo[1]) / cell);
+        int k0 = (int)floor((q[p][2] - c - s->lo[2]) / cell), k1 = (int)ceil((q[p][2] + c - s->lo[2]) / cell);
         for (int k = k0 < 0 ? 0 : k0; k <= k1 && k < s->nz; k++)
             for (int j = j0 < 0 ? 0 : j0; j <= j1 && j < s->ny; j++)
                 for (int i = i0 < 0 ? 0 : i0; i <= i1 && i < s->nx; i++) {
-                    double dx = s->lo[0] + (i + 0.5) * GRID - q[p][0];
-                    double dy = s->lo[1] + (j + 0.5) * GRID - q[p][1];
-                    double dz = s->lo[2] + (k + 0.5) * GRID - q[p][2];
+                    double dx = s->lo[0] + (i + 0.5) * cell - q[p][0];
+                    double dy = s->lo[1] + (j + 0.5) * cell - q[p][1];
+                    double dz = s->lo[2] + (k + 0.5) * cell - q[p][2];
                     if ((dx * dx + dy * dy) / (a * a) + dz * dz / (c * c) > 1.3)
                         continue; /* cells a voxel touches, not only those it contains */
                     size_t b = ((size_t)k * s->ny + j) * s->nx + i;
                     s->abl[b >> 3] |= (uint8_t)(1u << (b & 7));
+                    double x = s->lo[0] + i * cell, y = s->lo[1] + j * cell;
+                    if (s->version == 0 && !(s->burnt_hi[0] > s->burnt_lo[0]))
+                        s->burnt_lo[0] = s->burnt_hi[0] = x, s->burnt_lo[1] = s->burnt_hi[1] = y;
+                    s->burnt_lo[0] = fmin(s->burnt_lo[0], x), s->burnt_hi[0] = fmax(s->burnt_hi[0], x + cell);
+                    s->burnt_lo[1] = fmin(s->burnt_lo[1], y), s->burnt_hi[1] = fmax(s->burnt_hi[1], y + cell);
                 }
     }
-    /* sever: walk each microtubule outward to the first ablated cell */
+    s->version++;
+}
+
+/* The static embryo's microtubules: each is severed at the first ablated cell outward. */
+static void sever_static(struct specimen *s)
+{
     for (int m = 0; m < s->nmt; m++) {
         struct mt *t = &s->mts[m];
-        for (double l = 0; l < t->cut; l += GRID / 2) {
+        for (double l = 0; l < t->cut; l += s->cell / 2) {
             double p[3] = {t->c[0] + l * t->d[0], t->c[1] + l * t->d[1], t->c[2] + l * t->d[2]};
             if (marked(s, p)) {
                 t->cut = l;
@@ -176,7 +203,6 @@ static void mark_static(struct specimen *s, const double (*q)[3], size_t n, doub
             }
         }
     }
-    s->version++;
 }
 
 void specimen_ablate(struct specimen *s, const double (*q)[3], const double *t_s, size_t n,
@@ -184,8 +210,10 @@ void specimen_ablate(struct specimen *s, const double (*q)[3], const double *t_s
 {
     if (n == 0)
         return;
+    if (s->abl)
+        mark(s, q, n, lateral, axial);
     if (s->kind == SPECIMEN_EMBRYO)
-        mark_static(s, q, n, lateral, axial);
+        sever_static(s);
     else if (s->twin)
         twin_embryo_ablate(s->twin, q, t_s, n, lateral, axial);
 }
@@ -204,6 +232,32 @@ void specimen_centrosomes(const struct specimen *s, double out[2][3])
         memcpy(out, s->centro, sizeof s->centro);
 }
 
+/* A burnt voxel's fluorophores are gone: the texture keeps BLEACH_LEFT of its light there (the
+ * rest comes from out of focus), by the share of each pixel's sample points (3 x 3; a slide's
+ * 6 x 6, on its finer grid) in burnt cells at the focal plane. The dark spot a test burn leaves is how the laser's focus is
+ * found in the image (calibration.run's focus). */
+#define BLEACH_LEFT 0.35
+static void bleach(const struct specimen *s, struct grid *g)
+{
+    if (!s->abl || s->version == 0)
+        return;
+    int m = s->kind == SPECIMEN_FLAT ? 6 : 3; /* sample points per pixel side */
+    /* only the pixels over what was burnt */
+    int i0 = (int)fmax(0, floor((s->burnt_lo[0] - g->x0) / g->pix)), i1 = (int)fmin(g->w, ceil((s->burnt_hi[0] - g->x0) / g->pix));
+    int j0 = (int)fmax(0, floor((s->burnt_lo[1] - g->y0) / g->pix)), j1 = (int)fmin(g->h, ceil((s->burnt_hi[1] - g->y0) / g->pix));
+    for (int j = j0; j < j1; j++)
+        for (int i = i0; i < i1; i++) {
+            int burnt = 0;
+            for (int b = 0; b < m * m; b++) {
+                double p[3] = {g->x0 + (i + (b % m + 0.5) / m) * g->pix,
+                               g->y0 + (j + (b / m + 0.5) / m) * g->pix, g->zf};
+                burnt += marked(s, p);
+            }
+            if (burnt)
+                g->px[(size_t)j * g->w + i] *= (float)(1 - (1 - BLEACH_LEFT) * burnt / (double)(m * m));
+        }
+}
+
 /* Build the texture for the region [x0, x0 + w pix) x [y0, y0 + h pix) at focal plane zf:
  * the cytoplasm, and for the static embryo everything else too. */
 static int build_texture(struct specimen *s, double x0, double y0, int w, int h, double pix,
@@ -220,6 +274,7 @@ static int build_texture(struct specimen *s, double x0, double y0, int w, int h,
         for (int c = 0; c < 2; c++)
             draw_spot(&s->tex, s->centro[c], RATE_CENTRO);
     }
+    bleach(s, &s->tex);
     s->tversion = s->version;
     s->tvalid = true;
     return 0;
@@ -242,6 +297,8 @@ int specimen_render(struct specimen *s, double x0, double y0, double pix, int w,
         float v = (float)(s->kind == SPECIMEN_FLAT ? s->flat_rate * pix * pix : 0);
         for (size_t i = 0; i < (size_t)w * h; i++)
             out[i] = v;
+        struct grid g = {out, w, h, x0, y0, pix, zf};
+        bleach(s, &g);
         return 0;
     }
     /* the part of the view the embryo can occupy, and whether the cached texture has it */

@@ -179,6 +179,54 @@ def test_daemon_calibration_refusals():
         assert p.returncode == 2 and "--step" in p.stderr, (p.returncode, p.stderr)
 
 
+def test_daemon_focus_burn_finds_the_focus():
+    """A test burn on a fluorescent slide (the sim's flat field bleaches): the focus pixel the
+    daemon finds must be the camera's true one within 0.3 px, whatever the config said."""
+    rng = np.random.default_rng(22)
+    worst = 0.0
+    for trial in range(3):
+        angle, flip, pix = float(rng.uniform(-180, 180)), ["none", "x"][trial % 2], float(rng.uniform(0.2, 0.35))
+        fu, fv = 256 + rng.uniform(-15, 15), 256 + rng.uniform(-15, 15)
+        aim = [float(rng.uniform(180, 330)), float(rng.uniform(180, 330))]
+        # the map is right (camera calibration needs texture, a slide has none); the focus is not
+        cal = "[calibration]\num_per_pixel = %.6f\nimage_angle_deg = %.4f\nimage_flip = %s\n" % (pix, angle, flip)
+        cam = ("pixel_um = %.6f\nimage_angle_deg = %.4f\nimage_flip = %s\nfocus_u = %.3f\nfocus_v = %.3f\n"
+               "flat_rate = 30000\n" % (pix, angle, flip, fu, fv))
+        with Daemon(sim_config(cal, cam).replace("specimen = embryo", "specimen = flat")) as d, \
+                fesla.Client(d.command, d.events, timeout=120) as c:
+            try:
+                c.call("calibration.run", focus_at=aim)
+                raise AssertionError("a burn without arming")
+            except fesla.Error as e:
+                assert e.code == "not_armed", e
+            c.arm(60)
+            r = c.calibrate(focus_at=aim)
+            err = math.hypot(r["focus_pixel"][0] - fu, r["focus_pixel"][1] - fv)
+            worst = max(worst, err)
+            assert err <= 0.3, (fu, fv, r)
+            assert r["cut"]["status"] == "done" and r["cut"]["pulses"] > 0, r["cut"]
+            got = c.config()["calibration"]
+            assert np.allclose(got["focus_pixel"], r["focus_pixel"]) and got["source"] == r["file"], got
+            # a pixel anchor now brings what is seen at the pixel under the true focus
+            print("  focus truth (%.2f, %.2f): found (%.2f, %.2f), error %.3f px, snr %.0f, burn off by %s px" % (
+                fu, fv, r["focus_pixel"][0], r["focus_pixel"][1], err, r["snr"], np.round(r["burn_offset_px"], 3)))
+    print("  focus burn: worst error %.3f px over 3 random truths" % worst)
+    # on the embryo a burn also severs fibres whose far parts go dark: refused, nothing changes
+    with Daemon(sim_config("", "focus_u = 250\n")) as d, fesla.Client(d.command, d.events, timeout=120) as c:
+        c.arm(60)
+        try:
+            c.calibrate(focus_at=[300, 220])
+            raise AssertionError("a burn on the embryo was taken for a spot")
+        except fesla.Error as e:
+            assert e.code == "incomplete", e
+        assert c.config()["calibration"]["focus_pixel"] == [256, 256]
+        try:
+            c.calibrate(focus_at=[-3, 10])
+            raise AssertionError("a pixel off the sensor")
+        except fesla.Error as e:
+            assert e.code == "invalid_argument" and e.field == "focus_at", e
+
+
 def harness_events(sub, timeout, until):
     from harness import events
     return events(sub, timeout, until)
@@ -186,4 +234,5 @@ def harness_events(sub, timeout, until):
 
 if __name__ == "__main__":
     run_tests([test_image_shift_is_sub_pixel, test_fit_recovers_random_calibrations, test_fit_speaks_the_daemons_keys,
-               test_daemon_recovers_perturbed_truths, test_daemon_calibration_refusals])
+               test_daemon_recovers_perturbed_truths, test_daemon_calibration_refusals,
+               test_daemon_focus_burn_finds_the_focus])
