@@ -224,7 +224,10 @@ static void cmd_calibrate(struct daemon *d, struct request *r)
     };
     /* about 30 pixels at the pixel size believed now: far enough to measure, near enough to
      * keep most of the image in common */
-    struct calibrate_args a = {fmin(20, fmax(2, 30 * d->cal.um_per_pixel)), 50, 300, 0.5, 4, {0, 0}, 2};
+    const struct fesla_camera_info *ci = &d->in.camera_info;
+    struct calibrate_args a = {fmin(20, fmax(2, 30 * d->cal.um_per_pixel)),
+                               ci->default_exposure_s > 0 ? ci->default_exposure_s * 1e3 : 50,
+                               ci->default_em_gain >= 1 ? ci->default_em_gain : 300, 0.5, 4, {0, 0}, 2};
     uint64_t given;
     if (args_parse(r, spec, &a, &given))
         return;

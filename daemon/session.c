@@ -21,12 +21,14 @@
 #define FESLA_VERSION "0"
 #endif
 
+#include <ctype.h>
 #include <errno.h>
 #include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <zmq.h>
@@ -51,7 +53,27 @@ static struct session *state(struct daemon *d) { return subsystem_state(d, &sess
 static int has_suffix(const char *s, const char *suf)
 {
     size_t a = strlen(s), b = strlen(suf);
-    return a >= b && !strcmp(s + a - b, suf);
+    return a >= b && !strcasecmp(s + a - b, suf);
+}
+
+/* The format a file name asks for by its extension: 0 hdf5 (.h5, .hdf5, .hdf), 1 ome-tiff
+ * (.ome.tif, .ome.tiff, .tif, .tiff: an OME-TIFF is a TIFF), -1 none (no extension, or a dot
+ * before digits, as in run.7), -2 an extension that names no format (run.txt, out.zarr). */
+static int format_of(const char *path)
+{
+    const char *base = strrchr(path, '/');
+    base = base ? base + 1 : path;
+    if (has_suffix(base, ".h5") || has_suffix(base, ".hdf5") || has_suffix(base, ".hdf"))
+        return 0;
+    if (has_suffix(base, ".tif") || has_suffix(base, ".tiff"))
+        return 1;
+    const char *dot = strrchr(base, '.');
+    if (!dot || dot == base || !dot[1])
+        return -1;
+    for (const char *c = dot + 1; *c; c++)
+        if (!isalpha((unsigned char)*c))
+            return -1;
+    return -2;
 }
 
 /* The run file's absolute path (datapath.c: inside data_dir, no links, FIFOs or devices on the
@@ -65,10 +87,8 @@ static int resolve_path(struct daemon *d, const struct request *r, const char *g
     if (strlen(given) > 3000)
         return arg_bad(r, "path", v, "must be a file name of 1 to 3000 characters");
     snprintf(name, sizeof name, "%s", given);
-    int ext = has_suffix(name, ops->extension) ||
-              (ops == &store_hdf5 && (has_suffix(name, ".hdf5") || has_suffix(name, ".hdf"))) ||
-              (ops == &store_tiff && has_suffix(name, ".ome.tiff"));
-    if (!ext && *name && name[strlen(name) - 1] != '/')
+    /* no extension at all: the format's (parse_start refused the ones that name none) */
+    if (format_of(name) < 0 && *name && name[strlen(name) - 1] != '/')
         strncat(name, ops->extension, sizeof name - strlen(name) - 1);
     int flags = (overwrite ? DATAPATH_EXISTING_OK : 0) | (r->dry ? 0 : DATAPATH_CREATE_DIRS) |
                 (d->cfg.daemon.allow_any_path ? DATAPATH_ANYWHERE : 0);
@@ -84,7 +104,9 @@ static int resolve_path(struct daemon *d, const struct request *r, const char *g
         if (ops == &store_tiff) { /* and its sidecar */
             char side[4096];
             snprintf(side, sizeof side, "%s", out);
-            char *dot = strstr(side, ".ome.tif");
+            char *dot = strstr(side, ".ome.tif"), *slash = strrchr(side, '/');
+            if (!dot && (dot = strrchr(side, '.')) && slash && dot < slash)
+                dot = NULL; /* as store_tiff.c names it */
             if (dot) {
                 strcpy(dot, ".events.jsonl");
                 unlink(side);
@@ -138,7 +160,10 @@ static int parse_start(struct daemon *d, const struct request *r, struct acq_arg
                        int *overwrite, int *deflate)
 {
     const struct fesla_camera_info *ci = &d->in.camera_info;
-    struct start_args s = {.exposure_ms = 50, .interval_s = 0.1, .binning = 1, .em_gain = 1,
+    /* the camera's own defaults (feslad --describe), where it has them */
+    struct start_args s = {.exposure_ms = ci->default_exposure_s > 0 ? ci->default_exposure_s * 1e3 : 50,
+                           .interval_s = ci->default_interval_s > 0 ? ci->default_interval_s : 0.1,
+                           .binning = 1, .em_gain = ci->default_em_gain >= 1 ? ci->default_em_gain : 1,
                            .preview_hz = 2, .compression_level = 1};
     s.roi[2] = ci->sensor_width, s.roi[3] = ci->sensor_height;
     struct arg_spec spec[sizeof start_spec / sizeof start_spec[0]];
@@ -148,9 +173,17 @@ static int parse_start(struct daemon *d, const struct request *r, struct acq_arg
     uint64_t given;
     if (args_parse(r, spec, &s, &given))
         return -1;
-    a->ops = given & (1u << SPEC_FORMAT) ? (s.format ? &store_tiff : &store_hdf5)
-             : has_suffix(s.path, ".ome.tif") || has_suffix(s.path, ".ome.tiff") ? &store_tiff
-                                                                                  : &store_hdf5;
+    /* the format follows the extension, or it is an error: never a suffix added behind one */
+    int by_name = format_of(s.path);
+    json_t *jp = json_object_get(r->args, "path");
+    if (by_name == -2)
+        return arg_bad(r, "path", jp, "its extension names no format: .h5 (hdf5) or .ome.tif (ome-tiff)");
+    if (given & (1u << SPEC_FORMAT) && by_name >= 0 && by_name != s.format) {
+        char p[160];
+        snprintf(p, sizeof p, "does not match the path's extension (%s)", by_name ? "ome-tiff" : "hdf5");
+        return arg_bad(r, "format", json_object_get(r->args, "format"), p);
+    }
+    a->ops = (given & (1u << SPEC_FORMAT) ? s.format : by_name == 1) ? &store_tiff : &store_hdf5;
     if (given & (1u << SPEC_ROI)) {
         json_t *jr = json_object_get(r->args, "roi");
         if (s.roi[0] < 0 || s.roi[1] < 0 || s.roi[2] < 1 || s.roi[3] < 1 ||

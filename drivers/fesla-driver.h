@@ -266,6 +266,9 @@ struct fesla_camera_info {
     double pixel_um;       /* in the sample plane */
     double min_exposure_s, readout_s;
     double max_em_gain;
+    /* what the camera is set up for by its options (--describe): the daemon's defaults for an
+     * acquisition; 0 where the driver does not say */
+    double default_exposure_s, default_interval_s, default_em_gain;
 };
 
 struct fesla_frame {

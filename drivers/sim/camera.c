@@ -419,6 +419,9 @@ static int camera_info(struct fesla_camera *cam, struct fesla_camera_info *o, st
     o->min_exposure_s = 1e-4;
     o->readout_s = c->o.readout_s;
     o->max_em_gain = c->o.max_em_gain;
+    o->default_exposure_s = c->o.exposure_ms * 1e-3;
+    o->default_interval_s = c->o.interval_ms * 1e-3;
+    o->default_em_gain = c->o.em_gain;
     return FESLA_OK;
 }
 

@@ -328,9 +328,10 @@ def _uses_counter(v):
 def read_run(path):
     """A run file as a dict: images (an array or a lazy dataset), frames, cuts, traces, events.
 
-    HDF5 (.h5) is read with h5py; OME-TIFF (.ome.tif) with tifffile and its .events.jsonl.
+    HDF5 (.h5, .hdf5, .hdf) is read with h5py; OME-TIFF (.ome.tif, .tif, .tiff) with tifffile
+    and its .events.jsonl.
     """
-    if path.endswith(".h5"):
+    if path.lower().endswith((".h5", ".hdf5", ".hdf")):
         import h5py
         f = h5py.File(path, "r")
         frames = f["frames"][:]
@@ -355,7 +356,8 @@ def read_run(path):
                 "acquisition": json.loads(f.attrs["acquisition"]) if "acquisition" in f.attrs else None}
     import numpy as np
     import tifffile
-    side = path[:-len(".ome.tif")] + ".events.jsonl" if path.endswith(".ome.tif") else path + ".events.jsonl"
+    i = path.find(".ome.tif")  # as the daemon names it (store_tiff.c): run.ome.tif, out.tiff -> .events.jsonl
+    side = (path[:i] if i >= 0 else os.path.splitext(path)[0]) + ".events.jsonl"
     records = []
     with open(side) as f:
         for line in f:
