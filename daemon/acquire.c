@@ -41,6 +41,7 @@ void acq_msg_free(struct acq_msg *m)
     free(m->reason);
     free(m->model_check);
     free(m->trace);
+    free(m->outline);
     free(m->json);
     free(m->pixels);
     free(m);
@@ -220,6 +221,8 @@ static void file_cut(struct writer *w, struct acq_msg *m)
     m->cut.reason = m->reason;
     m->cut.model_check_json = m->model_check;
     m->cut.trace = (const double(*)[6])m->trace;
+    m->cut.outline = (const float(*)[2])m->outline;
+    m->cut.noutline = m->noutline;
     char err[512];
     if (!atomic_load(&q->failed) && q->a.ops->cut(q->st, &m->cut, err, sizeof err))
         set_error(q, "%s", err);

@@ -77,6 +77,8 @@ struct acq_msg {
     struct store_cut cut;
     char *pattern, *reason, *model_check;
     double (*trace)[6];
+    float (*outline)[2];     /* cut: store_cut.outline */
+    size_t noutline;
     /* event */
     int64_t t_ns;
     char topic[16];

@@ -34,6 +34,7 @@ feslad_core_src = files(
   'calibrate.c',
   'cmd_calibrate.c',
   'register.c',
+  'outline.c',
   'delivery.c',
   'datapath.c',
   'session.c',

@@ -16,6 +16,7 @@
 #include "feslad.h"
 #include "fesla-driver-util.h"
 #include "log.h"
+#include "outline.h"
 
 #ifndef FESLA_VERSION
 #define FESLA_VERSION "0"
@@ -548,7 +549,7 @@ static void file_cut(struct session *ss, const struct job *j)
                                 status[j->status < 4 ? j->status : 3], NULL, NULL,
                                 (uint64_t)j->measured.pulses, j->measured.err_p99_um,
                                 j->measured.err_max_um, j->measured.coverage, NULL, j->ntrace,
-                                0, 0, 0, NULL};
+                                0, 0, 0, NULL, NULL, 0};
     c->pattern = strdup(j->prep->pattern_json);
     c->reason = strdup(j->reason);
     model_check_record(&j->check, &c->cut.model_rms_um, &c->cut.model_max_um, &c->cut.model_drift,
@@ -557,6 +558,9 @@ static void file_cut(struct session *ss, const struct job *j)
         memcpy(c->trace, j->trace, j->ntrace * sizeof *c->trace);
     else
         c->cut.ntrace = 0;
+    if (c->trace) /* for the OME-TIFF's regions of interest */
+        c->noutline = cut_outline(&j->prep->cal, j->prep->from, (const double(*)[6])c->trace,
+                                  c->cut.ntrace, 1500, &c->outline);
     to_writer(ss, c);
 }
 

@@ -50,6 +50,10 @@ struct store_cut {
     double model_rms_um, model_max_um;
     int model_drift;
     const char *model_check_json;
+    /* where the delivered pulses appear in the image (outline.h): full-sensor pixels, seen
+     * from the imaging position; a NaN point between beam-on runs */
+    const float (*outline)[2];
+    size_t noutline;
 };
 
 /* A tracked centrosome in one frame (tracker.c): /tracks. */

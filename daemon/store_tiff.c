@@ -10,6 +10,12 @@
  *
  * The sidecar `<name>.events.jsonl` holds the same frames, cuts (with their traces) and
  * events records as the HDF5 layout, one JSON object per line, flushed with the file.
+ *
+ * Every cut is also an OME ROI (so Fiji and napari show it): one Polyline per beam-on run
+ * through where its delivered pulses appear in the image (outline.h, in this file's pixels),
+ * linked to a MapAnnotation with the cut's record (id, status, pulses, p99, coverage, frames,
+ * reason). They go into the final XML in a room of their own (ROI_BYTES); cuts that do not fit
+ * are left out of the XML (never of the sidecar).
  */
 #include "store.h"
 
@@ -25,7 +31,14 @@
 #include <time.h>
 #include <unistd.h>
 
-#define PLANE_BYTES 200 /* room per Plane element */
+#define PLANE_BYTES 200   /* room per Plane element */
+#define ROI_BYTES 393216  /* room for the cuts' ROIs and annotations */
+
+struct roi {
+    char *xml;        /* <ROI> */
+    char *ann;        /* <MapAnnotation> */
+    uint32_t id;
+};
 
 struct plane {
     double t, exposure, x, y, z;
@@ -43,6 +56,8 @@ struct store {
     double t0;
     int failed;
     char name[256];
+    struct roi *rois;
+    size_t nrois;
 };
 
 static int fail(struct store *s, char *err, size_t n, const char *what)
@@ -64,9 +79,11 @@ static void app(char *buf, size_t n, size_t *k, const char *fmt, ...)
     *k += w > 0 ? (size_t)w : 0;
 }
 
-/* The OME-XML for `frames` frames; with_planes adds one Plane each. Returns its length (which
- * may exceed n: then buf holds a truncated copy and must not be used). */
-static size_t ome_xml(const struct store *s, char *buf, size_t n, size_t frames, int with_planes)
+/* The OME-XML for `frames` frames; with_planes adds one Plane each, and the first nrois cuts
+ * their ROIs. Returns its length (which may exceed n: then buf holds a truncated copy and must
+ * not be used). */
+static size_t ome_xml(const struct store *s, char *buf, size_t n, size_t frames, int with_planes,
+                      size_t nrois)
 {
     const struct store_info *i = &s->info;
     size_t k = 0;
@@ -95,7 +112,19 @@ static size_t ome_xml(const struct store *s, char *buf, size_t n, size_t frames,
             app(buf, n, &k, " PositionX=\"%.6f\" PositionY=\"%.6f\" PositionZ=\"%.6f\"", q->x, q->y, q->z);
         app(buf, n, &k, "/>");
     }
-    app(buf, n, &k, "</Pixels></Image></OME>");
+    app(buf, n, &k, "</Pixels>");
+    for (size_t r = 0; r < nrois; r++)
+        app(buf, n, &k, "<ROIRef ID=\"ROI:%u\"/>", s->rois[r].id);
+    app(buf, n, &k, "</Image>");
+    if (nrois) {
+        app(buf, n, &k, "<StructuredAnnotations>");
+        for (size_t r = 0; r < nrois; r++)
+            app(buf, n, &k, "%s", s->rois[r].ann);
+        app(buf, n, &k, "</StructuredAnnotations>");
+    }
+    for (size_t r = 0; r < nrois; r++)
+        app(buf, n, &k, "%s", s->rois[r].xml);
+    app(buf, n, &k, "</OME>");
     return k;
 }
 
@@ -136,7 +165,7 @@ static int tiff_open(struct store **out, const char *path, const struct store_in
     size_t planes = info->frames_expected > 0 ? (size_t)info->frames_expected : 0;
     if (planes > 40000) /* 8 MB of description at most; the sidecar has every frame anyway */
         planes = 0;
-    s->reserved = 4096 + planes * PLANE_BYTES;
+    s->reserved = 4096 + planes * PLANE_BYTES + ROI_BYTES;
     int fd = open(path, O_WRONLY | O_CREAT | O_EXCL, 0644);
     if (fd < 0) {
         snprintf(err, n, "%s: cannot create: %s", path, strerror(errno));
@@ -204,7 +233,7 @@ static int tiff_frame(struct store *s, const struct store_frame *f, char *err, s
         char *desc = malloc(s->reserved);
         if (!desc)
             return fail(s, err, n, "out of memory");
-        size_t k = ome_xml(s, desc, s->reserved, i->frames_expected > 0 ? (size_t)i->frames_expected : 1, 0);
+        size_t k = ome_xml(s, desc, s->reserved, i->frames_expected > 0 ? (size_t)i->frames_expected : 1, 0, 0);
         memset(desc + k, ' ', s->reserved - 1 - k); /* the room the final XML will use */
         desc[s->reserved - 1] = 0;
         TIFFSetField(t, TIFFTAG_IMAGEDESCRIPTION, desc);
@@ -252,10 +281,96 @@ static void side_string(struct store *s, const char *text)
     side_line(s, "\"");
 }
 
+/* text made safe inside an XML attribute or element */
+static void app_xml(char *buf, size_t n, size_t *k, const char *text)
+{
+    for (const char *p = text ? text : ""; *p; p++) {
+        if (*p == '<')
+            app(buf, n, k, "&lt;");
+        else if (*p == '>')
+            app(buf, n, k, "&gt;");
+        else if (*p == '&')
+            app(buf, n, k, "&amp;");
+        else if (*p == '"')
+            app(buf, n, k, "&quot;");
+        else if ((unsigned char)*p >= 0x20)
+            app(buf, n, k, "%c", *p);
+    }
+}
+
+/* The cut's ROI (one Polyline per beam-on run, in this file's pixels) and its annotation;
+ * called twice, to size and to fill. */
+static size_t roi_xml(const struct store *s, const struct store_cut *c, char *buf, size_t n)
+{
+    const struct store_info *i = &s->info;
+    size_t k = 0;
+    int shape = 0;
+    app(buf, n, &k, "<ROI ID=\"ROI:%u\" Name=\"cut %u\"><Union>", c->id, c->id);
+    for (size_t a = 0; a < c->noutline;) {
+        size_t b = a;
+        while (b < c->noutline && !isnan(c->outline[b][0]))
+            b++;
+        if (b > a) {
+            app(buf, n, &k, b - a > 1 ? "<Polyline ID=\"Shape:%u:%d\" Points=\"" : "<Point ID=\"Shape:%u:%d\" ",
+                c->id, shape++);
+            for (size_t p = a; p < b; p++) {
+                double x = (c->outline[p][0] - i->roi[0]) / i->binning, y = (c->outline[p][1] - i->roi[1]) / i->binning;
+                if (b - a > 1)
+                    app(buf, n, &k, "%s%.2f,%.2f", p > a ? " " : "", x, y);
+                else
+                    app(buf, n, &k, "X=\"%.2f\" Y=\"%.2f\"", x, y);
+            }
+            app(buf, n, &k, "%sStrokeColor=\"-16776961\" Text=\"cut %u %s\"/>", b - a > 1 ? "\" " : " ", c->id, c->status);
+        }
+        a = b + 1;
+    }
+    if (!shape) /* no pulse delivered: the ROI still says the cut was there */
+        app(buf, n, &k, "<Label ID=\"Shape:%u:0\" X=\"0\" Y=\"0\" Text=\"cut %u %s: no pulse\"/>", c->id, c->id, c->status);
+    app(buf, n, &k, "</Union><AnnotationRef ID=\"Annotation:Cut:%u\"/></ROI>", c->id);
+    return k;
+}
+
+static size_t ann_xml(const struct store_cut *c, char *buf, size_t n)
+{
+    size_t k = 0;
+    app(buf, n, &k,
+        "<MapAnnotation ID=\"Annotation:Cut:%u\" Namespace=\"fesla.cut\"><Description>fesla cut %u: the "
+        "shapes are where its delivered pulses appear in the image</Description><Value>"
+        "<M K=\"cut_id\">%u</M><M K=\"status\">%s</M><M K=\"pulses\">%llu</M>"
+        "<M K=\"err_p99_um\">%.6g</M><M K=\"coverage\">%.6g</M><M K=\"frame_first\">%lld</M>"
+        "<M K=\"frame_last\">%lld</M><M K=\"t_start_ns\">%lld</M><M K=\"t_end_ns\">%lld</M>"
+        "<M K=\"reason\">",
+        c->id, c->id, c->id, c->status, (unsigned long long)c->pulses, c->err_p99_um, c->coverage,
+        (long long)c->frame_first, (long long)c->frame_last, (long long)c->t_start_ns, (long long)c->t_end_ns);
+    app_xml(buf, n, &k, c->reason);
+    app(buf, n, &k, "</M><M K=\"pattern\">");
+    app_xml(buf, n, &k, c->pattern_json);
+    app(buf, n, &k, "</M></Value></MapAnnotation>");
+    return k;
+}
+
+static void keep_roi(struct store *s, const struct store_cut *c)
+{
+    struct roi *r = realloc(s->rois, (s->nrois + 1) * sizeof *r);
+    if (!r)
+        return;
+    s->rois = r;
+    size_t nx = roi_xml(s, c, NULL, 0) + 1, na = ann_xml(c, NULL, 0) + 1;
+    char *x = malloc(nx), *a = malloc(na);
+    if (!x || !a) {
+        free(x), free(a);
+        return;
+    }
+    roi_xml(s, c, x, nx);
+    ann_xml(c, a, na);
+    s->rois[s->nrois++] = (struct roi){x, a, c->id};
+}
+
 static int tiff_cut(struct store *s, const struct store_cut *c, char *err, size_t n)
 {
     if (s->failed)
         return -1;
+    keep_roi(s, c);
     char line[1024];
     snprintf(line, sizeof line,
              "{\"type\": \"cut\", \"id\": %u, \"t_start_ns\": %lld, \"t_end_ns\": %lld, "
@@ -348,12 +463,15 @@ static int tiff_flush(struct store *s, char *err, size_t n)
 /* Overwrite the first page's ImageDescription (tag 270) in place with the final XML. */
 static int rewrite_description(struct store *s)
 {
-    size_t need = ome_xml(s, NULL, 0, s->nplanes, 1) + 1;
-    int planes = need <= s->reserved; /* else the sidecar alone has the frames' times */
+    /* the planes first, then as many cuts as fit; else the sidecar alone has them */
+    int planes = ome_xml(s, NULL, 0, s->nplanes, 1, 0) + 1 <= s->reserved;
+    size_t nrois = s->nrois;
+    while (nrois && ome_xml(s, NULL, 0, s->nplanes, planes, nrois) + 1 > s->reserved)
+        nrois--;
     char *xml = malloc(s->reserved);
     if (!xml)
         return -1;
-    size_t k = ome_xml(s, xml, s->reserved, s->nplanes, planes);
+    size_t k = ome_xml(s, xml, s->reserved, s->nplanes, planes, nrois);
     memset(xml + k, ' ', s->reserved - 1 - k);
     xml[s->reserved - 1] = 0;
     int fd = open(s->path, O_RDWR);
@@ -397,6 +515,9 @@ static int tiff_close(struct store *s, int64_t *bytes, char *err, size_t n)
         rc = fail(s, err, n, "writing the final OME-XML");
     struct stat st;
     *bytes = stat(s->path, &st) == 0 ? (int64_t)st.st_size : 0;
+    for (size_t r = 0; r < s->nrois; r++)
+        free(s->rois[r].xml), free(s->rois[r].ann);
+    free(s->rois);
     free(s->planes);
     free(s);
     return rc;

@@ -88,5 +88,51 @@ def test_the_defaults_are_the_cameras():
             assert json.loads(f.attrs["acquisition"])["em_gain"] == 1
 
 
+def test_ome_tiff_has_the_cuts_as_rois():
+    """Each cut is an OME ROI: polylines where its delivered pulses appear in the image (checked
+    against the arc's own geometry through the calibration) and a MapAnnotation with its record
+    (checked against the sidecar), read back with tifffile."""
+    import math
+    import tifffile
+    import xml.etree.ElementTree as ET
+    arc = {"type": "arc", "radius": 4.5, "start_deg": 200, "span_deg": 140, "height": 1.0}
+    with Daemon() as d:
+        r = d.ok("acquire.start", path="cuts.ome.tif", frames=40, binning=2)
+        d.ok("arm", seconds=60)
+        aims = ([300, 240], [200, 290])
+        ids = [d.ok("cut", pattern=arc, anchor={"pixel": a}, wait=True, timeout=120)["cut_id"] for a in aims]
+        k = d.ok("config.get")["calibration"]["um_per_pixel"]
+        wait_done(d, r["path"])
+    run = fesla.read_run(r["path"])
+    with tifffile.TiffFile(r["path"]) as t:
+        root = ET.fromstring(t.ome_metadata)
+    ns = {"o": root.tag[1:root.tag.index("}")]}
+    rois = root.findall("o:ROI", ns)
+    assert [x.get("Name") for x in rois] == ["cut %d" % i for i in ids], [x.get("Name") for x in rois]
+    refs = [x.get("ID") for x in root.findall("o:Image/o:ROIRef", ns)]
+    assert refs == [x.get("ID") for x in rois], refs
+    anns = {a.get("ID"): {m.get("K"): m.text for m in a.findall("o:Value/o:M", ns)}
+            for a in root.findall("o:StructuredAnnotations/o:MapAnnotation", ns)}
+    for roi, aim, cid in zip(rois, aims, ids):
+        ann = anns[roi.find("o:AnnotationRef", ns).get("ID")]
+        rec = next(c for c in run["cuts"] if c["id"] == cid)
+        assert int(ann["cut_id"]) == cid and ann["status"] == rec["status"] == "done", (ann, rec)
+        assert int(ann["pulses"]) == rec["pulses"] and int(ann["frame_first"]) == rec["frame_first"], (ann, rec)
+        pts = [tuple(map(float, p.split(","))) for pl in roi.findall("o:Union/o:Polyline", ns)
+               for p in pl.get("Points").split()]
+        assert len(pts) > 20, len(pts)
+        # binned by 2: the arc is about aim / 2, radius 4.5 um / (2 k), within the cut's tolerance
+        cx, cy = aim[0] / 2, aim[1] / 2
+        rr = [math.hypot(x - cx, y - cy) * 2 * k for x, y in pts]
+        assert max(abs(v - 4.5) for v in rr) < 0.25, (min(rr), max(rr))
+        # and on the arc's side: 200..340 deg is sample -y, which the camera shows above (image
+        # rows grow downward), so the same angles about the aim, within the tolerance
+        ang = [math.degrees(math.atan2(y - cy, x - cx)) % 360 for x, y in pts]
+        assert all(195 <= a <= 345 for a in ang) and all(y < cy for x, y in pts), (min(ang), max(ang))
+    print("  %d ROIs, %d points, radius within 0.25 um of the arc's" % (len(rois), sum(
+        len(pl.get("Points").split()) for x in rois for pl in x.findall("o:Union/o:Polyline", ns))))
+
+
 if __name__ == "__main__":
-    run_tests([test_the_format_follows_the_extension, test_the_defaults_are_the_cameras])
+    run_tests([test_the_format_follows_the_extension, test_the_defaults_are_the_cameras,
+               test_ome_tiff_has_the_cuts_as_rois])
