@@ -61,6 +61,7 @@ enum acq_msg_type {
     ACQ_CUT,                 /* control -> writer: a finished cut to file */
     ACQ_EVENT,               /* control -> writer: a published event */
     ACQ_PREVIEW,             /* writer -> control */
+    ACQ_CUT_FILED,           /* writer -> control: cut `id` filed, frames t0_ns .. t1_ns (-1: none) */
 };
 
 enum span_kind { SPAN_MOVE = 1, SPAN_CUT };

@@ -376,6 +376,10 @@ static void on_writer(struct daemon *d, void *ctx)
     while (zmq_recv(ss->sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m) {
         if (m->type == ACQ_PREVIEW)
             publish_preview(d, m);
+        else if (m->type == ACQ_CUT_FILED) /* which frames a cut spans, for the clients' lists */
+            publish(d, "acquire", json_pack("{sssssIsIsI}", "state", "running", "path", ss->path,
+                                            "cut_id", (json_int_t)m->id, "frame_first",
+                                            (json_int_t)m->t0_ns, "frame_last", (json_int_t)m->t1_ns));
         acq_msg_free(m);
     }
 }

@@ -16,7 +16,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "client", "python"))
 import fesla  # noqa: E402
-from harness import FESLAD, Daemon, run_tests  # noqa: E402
+from harness import FESLAD, Daemon, events, run_tests  # noqa: E402
 
 
 def wait_done(d, path, timeout=120):
@@ -91,19 +91,26 @@ def test_the_defaults_are_the_cameras():
 def test_ome_tiff_has_the_cuts_as_rois():
     """Each cut is an OME ROI: polylines where its delivered pulses appear in the image (checked
     against the arc's own geometry through the calibration) and a MapAnnotation with its record
-    (checked against the sidecar), read back with tifffile."""
+    (checked against the sidecar), read back with tifffile. And the daemon says which frames each
+cut spans (an `acquire` event), as the file has them."""
     import math
     import tifffile
     import xml.etree.ElementTree as ET
     arc = {"type": "arc", "radius": 4.5, "start_deg": 200, "span_deg": 140, "height": 1.0}
     with Daemon() as d:
+        sub = d.subscriber(["acquire"])
         r = d.ok("acquire.start", path="cuts.ome.tif", frames=40, binning=2)
         d.ok("arm", seconds=60)
         aims = ([300, 240], [200, 290])
         ids = [d.ok("cut", pattern=arc, anchor={"pixel": a}, wait=True, timeout=120)["cut_id"] for a in aims]
         k = d.ok("config.get")["calibration"]["um_per_pixel"]
         wait_done(d, r["path"])
+        # the daemon says which frames each cut spans, as the file has them (the view's list)
+        got = events(sub, 10, lambda t, e: e.get("cut_id") == ids[-1])
+        filed = {e["cut_id"]: (e["frame_first"], e["frame_last"]) for t, e in got if "cut_id" in e}
     run = fesla.read_run(r["path"])
+    for c in run["cuts"]:
+        assert filed.get(c["id"]) == (c["frame_first"], c["frame_last"]), (filed, c)
     with tifffile.TiffFile(r["path"]) as t:
         root = ET.fromstring(t.ome_metadata)
     ns = {"o": root.tag[1:root.tag.index("}")]}

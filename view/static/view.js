@@ -377,6 +377,18 @@ function useCalibration(cal) {
   drawOverlay();
 }
 
+/* The daemon filed a cut in the run file: the frames it spans, as the file has them. */
+function cutFiled(ev) {
+  if (ev.frame_first < 0) return;
+  S.cutFrames.set(ev.cut_id, [ev.frame_first, ev.frame_last]);
+  const c = S.cuts.get(ev.cut_id);
+  if (c) {
+    c.frame_first = ev.frame_first;
+    c.frame_last = ev.frame_last;
+    addCut(c);
+  }
+}
+
 function addCut(c) {
   if (c.status === "running") {
     S.running = c.cut_id;
@@ -457,6 +469,7 @@ async function eventLoop() {
         after = e.seq;
         const ev = e.event;
         if (e.topic === "cut") addCut(ev);
+        else if (e.topic === "acquire" && ev.cut_id !== undefined) cutFiled(ev);
         else if (e.topic === "acquire" && ev.state !== "running") log(`acquisition ${ev.state}: ${ev.path || ""} ${ev.reason || ""}`);
         else if (e.topic === "fault" && ev.active) banner(`FAULT ${ev.code}: ${ev.message}`);
         else if (e.topic === "calibration" && ev.calibration) useCalibration(ev.calibration);
