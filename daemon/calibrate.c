@@ -51,19 +51,18 @@ static int go(struct motion_ctx *c, struct calibrate_job *cj, const double targe
     return rc ? fail(c, &cj->job, rc, "stage: settling", &e) : 0;
 }
 
-/* The mean of `frames` frames that began after `after`, into img (w x h). */
-static int film(struct motion_ctx *c, struct calibrate_job *cj, int64_t after, uint16_t *buf, float *img)
+/* The next frame that began after `after` into buf; -1 after job_error. */
+static int one_frame(struct motion_ctx *c, struct calibrate_job *cj, int64_t after, uint16_t *buf)
 {
     struct fesla_camera *cam = c->m->in->camera;
     size_t npx = (size_t)cj->width * cj->height;
-    memset(img, 0, npx * sizeof *img);
-    /* a camera that stopped sending (not one that is slow under load) */
-    int64_t until = fesla_now_ns() + (int64_t)((cj->frames * cj->cam.interval_s * 4 + 20) * 1e9);
-    for (int got = 0; got < cj->frames;) {
+    /* a camera that stopped sending, not one that is slow under load */
+    int64_t until = fesla_now_ns() + (int64_t)((cj->cam.exposure_s + 30) * 1e9);
+    for (;;) {
         if (yield(c, &cj->job))
             return -1;
         if (fesla_now_ns() > until)
-            return job_error(&cj->job, "device_error", "camera: %d of %d frames in time", got, cj->frames), -1;
+            return job_error(&cj->job, "device_error", "camera: no frame in 30 s"), -1;
         struct fesla_frame f = {.pixels = buf, .capacity = npx};
         struct fesla_derr e = {0, ""};
         int rc = cam->ops->read_frame(cam, &f, 50, &e);
@@ -72,11 +71,28 @@ static int film(struct motion_ctx *c, struct calibrate_job *cj, int64_t after, u
             continue;
         if (rc && rc != FESLA_E_OVERRUN)
             return fail(c, &cj->job, rc, "camera", &e);
-        if (f.t_start_ns < after || f.width != cj->width || f.height != cj->height)
-            continue;
+        if (f.t_start_ns >= after && f.width == cj->width && f.height == cj->height)
+            return 0;
+    }
+}
+
+/* The mean of `frames` frames exposed after `after`, into img (w x h): each one triggered
+ * then, so a camera that cannot keep pace (a loaded simulator) never hands over an image of
+ * an earlier moment. */
+static int film(struct motion_ctx *c, struct calibrate_job *cj, int64_t after, uint16_t *buf, float *img)
+{
+    struct fesla_camera *cam = c->m->in->camera;
+    size_t npx = (size_t)cj->width * cj->height;
+    memset(img, 0, npx * sizeof *img);
+    for (int got = 0; got < cj->frames; got++) {
+        struct fesla_derr e = {0, ""};
+        int rc = cam->ops->trigger(cam, &e);
+        if (rc)
+            return fail(c, &cj->job, rc, "camera: trigger", &e);
+        if (one_frame(c, cj, after, buf))
+            return -1;
         for (size_t i = 0; i < npx; i++)
             img[i] += buf[i] / (float)cj->frames;
-        got++;
     }
     return 0;
 }

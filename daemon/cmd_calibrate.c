@@ -196,7 +196,7 @@ static struct calibrate_job *new_job(struct daemon *d, const struct request *r, 
     double readout = ci->readout_s > 0 ? ci->readout_s : 0;
     cj->cam = (struct fesla_camera_settings){a->exposure_ms * 1e-3, fmax(a->exposure_ms * 1e-3, readout) + 0.01,
                                              {0, 0, ci->sensor_width, ci->sensor_height}, 1,
-                                             fmin(a->em_gain, ci->max_em_gain), FESLA_TRIGGER_INTERNAL};
+                                             fmin(a->em_gain, ci->max_em_gain), FESLA_TRIGGER_SOFTWARE};
     cj->settle_um = d->cfg.safety.settle_um;
     cj->settle_timeout_ms = d->cfg.safety.settle_timeout_ms + 1000;
     cj->job.kind = JOB_OTHER;
@@ -505,7 +505,7 @@ static void start_focus(struct daemon *d, struct request *r, const struct calibr
     f->burn_um = a->burn_um, f->frames = (int)a->frames, f->min_snr = 8;
     f->cam = (struct fesla_camera_settings){a->exposure_ms * 1e-3, fmax(a->exposure_ms * 1e-3, ci->readout_s) + 0.01,
                                             {0, 0, ci->sensor_width, ci->sensor_height}, 1,
-                                            fmin(a->em_gain, ci->max_em_gain), FESLA_TRIGGER_INTERNAL};
+                                            fmin(a->em_gain, ci->max_em_gain), FESLA_TRIGGER_SOFTWARE};
     f->phase = F_BEFORE;
     d->in.camera_claimed = 1;
     if (film_job(d, f))
