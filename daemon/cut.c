@@ -64,8 +64,8 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
 static void trip(struct run *r, int status, int code, const char *fmt, ...)
 {
     struct instrument *in = r->in;
+    int64_t off = fesla_now_ns(); /* nothing passes the picker once its safe() is called */
     instrument_beam_safe(in);
-    int64_t off = fesla_now_ns(); /* the beam is off by now */
     struct fesla_derr e;
     in->stage->ops->abort(in->stage, &e);
     if (r->t_start) {

@@ -78,17 +78,17 @@ void supervisor_abort(struct daemon *d, int reason)
      * close the beam. */
     if (d->job)
         atomic_store(&d->job->abort, reason);
+    /* for the record: the picker passes nothing after its safe() is called, so the moment
+     * just before the call ends the beam (the motion thread, if it tripped first, keeps its) */
     int64_t t0 = fesla_now_ns();
+    if (d->job) {
+        long long zero = 0;
+        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, t0);
+    }
     instrument_beam_safe(&d->in);
     int64_t t1 = fesla_now_ns();
-    if (d->job) {
-        /* for the record: by this moment the beam was off (nothing passes the picker later);
-         * the motion thread may have stopped it earlier, and then it keeps its own time */
-        long long zero = 0;
-        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, t1);
-        if (d->job->kind != JOB_CLEAR_FAULT) /* a cut, a move, an identification's wave */
-            d->in.stage->ops->safe(d->in.stage);
-    }
+    if (d->job && d->job->kind != JOB_CLEAR_FAULT) /* a cut, a move, an identification's wave */
+        d->in.stage->ops->safe(d->in.stage);
     if (t1 - t0 > 5000000)
         log_warn("abort: closing the beam took %.1f ms (the control thread was held up)", (t1 - t0) * 1e-6);
     for (struct pending *p = d->pending.head; p; p = p->next)
