@@ -66,6 +66,7 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
     struct instrument *in = r->in;
     int64_t off = fesla_now_ns(); /* nothing passes the picker once its safe() is called */
     instrument_beam_safe(in);
+    int64_t shut = fesla_now_ns(); /* the shutter has been told to close by now */
     struct fesla_derr e;
     in->stage->ops->abort(in->stage, &e);
     if (r->t_start) {
@@ -75,8 +76,9 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
             r->dl.r.stop_at_s = t;
         /* a failed picker is not trusted to have closed: the record follows the gate line, which
          * the stage drops when it stops, and the shutter told to close now */
-        if (r->gate_failed && !r->line && r->dl.r.shutter_close_at_s > t)
-            r->dl.r.shutter_close_at_s = t;
+        double ts = (shut - r->t_start) * 1e-9;
+        if (r->gate_failed && !r->line && r->dl.r.shutter_close_at_s > ts)
+            r->dl.r.shutter_close_at_s = ts;
     }
     r->tripped = 1;
     r->j->status = status;

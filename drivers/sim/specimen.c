@@ -10,9 +10,9 @@
  * in simulated time. The static one (SPECIMEN_EMBRYO) never moves: each centrosome has 600
  * astral microtubules of fixed random lengths; every delivered pulse marks its voxel in a 3-D
  * grid and a microtubule through a marked voxel is severed there for good (its plus-end part
- * goes dark), so a cut stays visible. In both, a burnt voxel is bleached: the diffuse
- * fluorescence there keeps a third of its light, so a test burn leaves a dark spot where the
- * laser's focus was.
+ * goes dark), so a cut stays visible. In the still one and on a slide (the flat field) a burnt
+ * voxel is bleached too: the diffuse fluorescence there keeps a third of its light, so a test
+ * burn leaves a dark spot where the laser's focus was.
  *
  * Rendering is only what is seen: a texture of photon rates for the current focal plane is
  * built for the region the ROI shows (plus a margin for stage motion) and cached by focus and
@@ -124,7 +124,9 @@ struct specimen *specimen_new(int kind, double flat_rate, uint64_t seed,
     double cs[2][3] = {{-12, 0, 0}, {0, 0, 0}};
     memcpy(s->centro, cs, sizeof cs);
     int rc = 0;
-    if (kind != SPECIMEN_DARK) /* a flat field is a fluorescent slide: it bleaches too */
+    /* the still embryo and a slide (the flat field) bleach; the living one is not redrawn for
+     * it (its texture would be rebuilt on every frame of a cut) */
+    if (kind == SPECIMEN_EMBRYO || kind == SPECIMEN_FLAT)
         rc = ablation_grid(s);
     if (!rc && kind == SPECIMEN_EMBRYO)
         rc = static_embryo(s, seed);
