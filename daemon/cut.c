@@ -474,13 +474,37 @@ static void phase_watch(struct run *r)
     }
 }
 
+/* A barrier that did not confirm it closed at the end of the cut is a fault, and the beam is
+ * made safe by every path again. Silence would leave it open: a shutter driver drops its
+ * dead-man lease before it sends the close, so nothing else would ever shut it. */
+static void close_failed(struct run *r, const char *dev, int rc, const struct fesla_derr *e)
+{
+    if (r->j->fault) /* already a fault, whose trip made every path safe */
+        return;
+    if (!r->tripped) {
+        r->gate_failed = !strcmp(dev, "gate");
+        trip(r, CUT_FAILED, rc, "%s: did not close at the end of the cut: %s", dev,
+             bare(dev, e->message));
+        return;
+    }
+    /* aborted or refused: keep why it ended, and raise the fault beside it */
+    instrument_beam_safe(r->in);
+    motion_fault(r->c, rc, "cut %u: %s: did not close: %s", r->j->cut_id, dev,
+                 bare(dev, e->message));
+    r->j->fault = 1;
+}
+
 static void phase_close_beam(struct run *r)
 {
-    struct fesla_derr e;
-    WATCHED(r, WATCH_GATE, r->in->gate->ops->enable(r->in->gate, 0, &e));
-    WATCHED(r, WATCH_SHUTTER, r->in->shutter->ops->close(r->in->shutter, &e));
+    struct fesla_derr eg = {0}, es = {0};
+    int rg = WATCHED(r, WATCH_GATE, r->in->gate->ops->enable(r->in->gate, 0, &eg));
+    int rs = WATCHED(r, WATCH_SHUTTER, r->in->shutter->ops->close(r->in->shutter, &es));
     watchdog_disarm(&r->c->m->wd);
-    silent(r, 0, NULL);
+    int rc = rg ? rg : rs;
+    const struct fesla_derr *e = rg ? &eg : &es;
+    silent(r, rc, e); /* the watchdog saw a call hang: it tripped, with the fault */
+    if (rc)
+        close_failed(r, rg ? "gate" : "shutter", rc, e);
     r->j->t_end_ns = fesla_now_ns();
     r->j->t_end_unix_ns = wall_ns();
     double closed = (r->j->t_end_ns - r->t_start) * 1e-9;
