@@ -4,17 +4,15 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 void calibration_init(struct calibration *cal, const struct calibration_cfg *cfg,
                       double camera_pixel_um, int sensor_w, int sensor_h)
 {
     double sg[3] = {1, 1, 1};
     sscanf(cfg->axis_signs, "%lf , %lf , %lf", &sg[0], &sg[1], &sg[2]);
-    double a = cfg->embryo_angle_deg * M_PI / 180, c = cos(a), s = sin(a);
-    double Rz[9] = {c, -s, 0, s, c, 0, 0, 0, 1};
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++)
-            cal->R[3 * i + j] = sg[i] * Rz[3 * i + j];
+    memcpy(cal->signs, sg, sizeof sg);
+    calibration_set_embryo_angle(cal, cfg->embryo_angle_deg);
     double b = cfg->image_angle_deg * M_PI / 180, cb = cos(b), sb = sin(b);
     double fu = cfg->image_flip & 1 ? -1 : 1, fv = cfg->image_flip & 2 ? -1 : 1;
     cal->M[0] = cb * fu, cal->M[1] = -sb * fv;
@@ -27,6 +25,16 @@ void calibration_init(struct calibration *cal, const struct calibration_cfg *cfg
     cal->focus_px[1] = sensor_h / 2.0;
     if (cfg->focus_pixel[0])
         sscanf(cfg->focus_pixel, "%lf , %lf", &cal->focus_px[0], &cal->focus_px[1]);
+}
+
+void calibration_set_embryo_angle(struct calibration *cal, double angle_deg)
+{
+    double a = angle_deg * M_PI / 180, c = cos(a), s = sin(a);
+    double Rz[9] = {c, -s, 0, s, c, 0, 0, 0, 1};
+    cal->embryo_angle_deg = angle_deg;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            cal->R[3 * i + j] = cal->signs[i] * Rz[3 * i + j];
 }
 
 void calibration_to_stage(const struct calibration *cal, const double anchor[3],
@@ -61,9 +69,10 @@ json_t *calibration_to_json(const struct calibration *cal)
         json_array_append_new(R, json_real(cal->R[i]));
     for (int i = 0; i < 4; i++)
         json_array_append_new(M, json_real(cal->M[i]));
-    json_t *o = json_pack("{sosososfss}", "R", R, "image_to_stage", M, "focus_pixel",
+    json_t *o = json_pack("{sosososfsssf}", "R", R, "image_to_stage", M, "focus_pixel",
                           json_pack("[ff]", cal->focus_px[0], cal->focus_px[1]), "um_per_pixel",
-                          cal->um_per_pixel, "source", cal->source);
+                          cal->um_per_pixel, "source", cal->source, "embryo_angle_deg",
+                          cal->embryo_angle_deg);
     if (cal->date[0])
         json_object_set_new(o, "measured", json_pack("{sssf}", "date", cal->date, "residual_px",
                                                      cal->residual_px));

@@ -16,6 +16,8 @@
 
 struct calibration {
     double R[9];            /* row-major, orthonormal */
+    double signs[3];        /* axis_signs: R = diag(signs) Rz(embryo_angle) */
+    double embryo_angle_deg;
     double M[4];            /* image (u, v) -> stage (x, y) directions */
     double um_per_pixel;
     double focus_px[2];
@@ -28,6 +30,8 @@ struct calibration {
  * the config leaves them open. */
 void calibration_init(struct calibration *cal, const struct calibration_cfg *cfg,
                       double camera_pixel_um, int sensor_w, int sensor_h);
+/* The same calibration for an embryo lying at another angle (a cut's anchor.angle_deg). */
+void calibration_set_embryo_angle(struct calibration *cal, double angle_deg);
 void calibration_to_stage(const struct calibration *cal, const double anchor[3],
                           const double p[3], double s[3]);
 void calibration_to_sample(const struct calibration *cal, const double anchor[3],

@@ -71,11 +71,14 @@ static int pixel_anchor(struct daemon *d, const struct request *r, json_t *px, d
     return 0;
 }
 
-/* {stage: [x, y, z]} or {pixel: [u, v]}; absent (when allowed): the stage's setpoint now, i.e.
- * the sample point under the focus. */
-static int get_anchor(struct daemon *d, const struct request *r, int required, double anchor[3])
+/* {stage: [x, y, z]} or {pixel: [u, v]}, either with angle_deg (the embryo's angle for this
+ * cut, instead of [calibration] embryo_angle_deg: *angle, else NAN); absent (when allowed): the
+ * stage's setpoint now, i.e. the sample point under the focus. */
+static int get_anchor(struct daemon *d, const struct request *r, int required, double anchor[3],
+                      double *angle)
 {
     json_t *a = json_object_get(r->args, "anchor");
+    *angle = NAN;
     if (!a) {
         if (required)
             return arg_bad(r, "anchor", a, "required: {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}");
@@ -83,8 +86,12 @@ static int get_anchor(struct daemon *d, const struct request *r, int required, d
         return 0;
     }
     json_t *st = json_object_get(a, "stage"), *px = json_object_get(a, "pixel");
-    if (!json_is_object(a) || json_object_size(a) != 1 || (!st && !px))
-        return arg_bad(r, "anchor", a, "must be {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}");
+    json_t *ang = json_object_get(a, "angle_deg");
+    if (!json_is_object(a) || json_object_size(a) != 1u + (ang != NULL) || (!st && !px))
+        return arg_bad(r, "anchor", a, "must be {\"stage\": [x, y, z]} or {\"pixel\": [u, v]}, "
+                       "with angle_deg if the embryo lies otherwise than configured");
+    if (ang && arg_number(r, a, "angle_deg", "anchor.angle_deg", angle, 1, -360, 360) < 0)
+        return -1;
     if (st)
         return arg_vector(r, st, "anchor.stage", anchor, 3);
     return pixel_anchor(d, r, px, anchor);
@@ -94,7 +101,8 @@ static int get_anchor(struct daemon *d, const struct request *r, int required, d
 
 static void plan_done(struct daemon *d, struct plan_request *q);
 
-static void plan_options(struct daemon *d, const double anchor[3], fesla_plan_options *o)
+static void plan_options(struct daemon *d, const struct calibration *cal, const double anchor[3],
+                         fesla_plan_options *o)
 {
     fesla_plan_options_default(o);
     o->rate_hz = d->in.limits.servo_rate_hz;
@@ -103,8 +111,8 @@ static void plan_options(struct daemon *d, const double anchor[3], fesla_plan_op
     o->shutter_open_delay_s = d->in.shutter_info.open_delay_s;
     o->shutter_close_delay_s = d->in.shutter_info.close_delay_s;
     memcpy(o->anchor_stage_um, anchor, sizeof o->anchor_stage_um);
-    memcpy(o->rotation, d->cal.R, sizeof o->rotation);
-    calibration_to_sample(&d->cal, anchor, d->snap.stage.target_um, o->from_um);
+    memcpy(o->rotation, cal->R, sizeof o->rotation);
+    calibration_to_sample(cal, anchor, d->snap.stage.target_um, o->from_um);
     for (int k = 0; k < 3; k++) /* to the picometre: float noise must not defeat the plan cache */
         o->from_um[k] = round(o->from_um[k] * 1e6) / 1e6 + 0.0;
     o->max_samples = (int64_t)d->in.limits.max_wave;
@@ -114,7 +122,7 @@ static void plan_options(struct daemon *d, const double anchor[3], fesla_plan_op
 }
 
 static struct plan_request *plan_request_for(struct daemon *d, fesla_pattern *pat,
-                                             const double anchor[3], int kind, int partial)
+                                             const double anchor[3], double angle, int kind, int partial)
 {
     struct plan_request *q = calloc(1, sizeof *q);
     if (!q) {
@@ -130,9 +138,11 @@ static struct plan_request *plan_request_for(struct daemon *d, fesla_pattern *pa
         q->model.axis[k].max_um = d->in.limits.max_um[k];
     }
     q->cal = d->cal;
+    if (!isnan(angle)) /* this embryo's own angle */
+        calibration_set_embryo_angle(&q->cal, angle);
     q->safety = d->cfg.safety;
     q->shutter_line = d->in.shutter_info.external;
-    plan_options(d, anchor, &q->opt);
+    plan_options(d, &q->cal, anchor, &q->opt);
     q->opt.allow_partial = partial;
     char *pj = fesla_pattern_to_json(pat);
     q->key = pj ? plan_key(q, pj) : NULL;
@@ -160,12 +170,13 @@ static void plan_or_reuse(struct daemon *d, struct plan_request *q)
 static json_t *plan_facts(const struct plan_request *q)
 {
     const struct prepared *p = q->prep;
-    return json_pack("{sosososbsfsIsfsfsssssssfss}", "anchor", vec3(p->anchor), "from",
+    return json_pack("{sosososbsfsIsfsfsssssssfsssf}", "anchor", vec3(p->anchor), "from",
                      vec3(p->from), "start_stage", vec3(p->pos[0]), "cached", q->cached,
                      "plan_ms", q->plan_ms, "samples", (json_int_t)p->n, "duration_s",
                      p->n / p->opt.rate_hz, "first_gate_s", p->first_gate_s, "raster",
                      p->raster, "shaper", p->shaper, "outcome", p->outcome, "box_coverage",
-                     p->box_coverage, "box_worst_stage", p->box_stage);
+                     p->box_coverage, "box_worst_stage", p->box_stage, "embryo_angle_deg",
+                     q->cal.embryo_angle_deg);
 }
 
 static int get_detail(const struct request *r, int *detail)
@@ -208,18 +219,18 @@ static void cmd_plan(struct daemon *d, struct request *r)
                                         "allow_partial", NULL};
     int detail = 0, partial = 0;
     int64_t first, count;
-    double anchor[3];
+    double anchor[3], angle;
     fesla_pattern *pat;
     if (get_detail(r, &detail) || arg_known(r, known) || get_page(r, detail, &first, &count) ||
         arg_bool(r, "allow_partial", &partial) < 0 || get_pattern(r, &pat))
         return;
-    if (!d->have_snap || get_anchor(d, r, 0, anchor)) {
+    if (!d->have_snap || get_anchor(d, r, 0, anchor, &angle)) {
         if (!d->have_snap)
             reply_error(r, "busy", NULL, "plan: the instrument is still starting");
         fesla_pattern_free(pat);
         return;
     }
-    struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_DRY_RUN, partial);
+    struct plan_request *q = plan_request_for(d, pat, anchor, angle, PLAN_DRY_RUN, partial);
     struct pending *p = q ? pending_new(&d->pending, r, PENDING_PLAN) : NULL;
     if (!p) {
         plan_request_free(q);
@@ -392,19 +403,26 @@ void cuts_set_trigger(struct daemon *d, const struct cut_trigger_ops *ops)
         c->trigger = ops;
 }
 
-/* The anchor, or with a trigger the one it predicts (and its handle in *trig). */
-static int cut_anchor(struct daemon *d, struct request *r, double anchor[3], void **trig)
+/* The anchor, or with a trigger the one it predicts (and its handle in *trig). A trigger
+ * takes the anchor's place, but the embryo still lies at its angle: anchor {angle_deg} alone
+ * goes with it. */
+static int cut_anchor(struct daemon *d, struct request *r, double anchor[3], double *angle,
+                      void **trig)
 {
     const json_t *t = json_object_get(r->args, "trigger");
+    json_t *a = json_object_get(r->args, "anchor");
     *trig = NULL;
+    *angle = NAN;
     if (!t)
-        return get_anchor(d, r, 1, anchor);
+        return get_anchor(d, r, 1, anchor, angle);
     const struct cut_trigger_ops *ops = state(d)->trigger;
     if (!ops)
         return arg_bad(r, "trigger", t, "phase triggers are not available");
-    if (json_object_get(r->args, "anchor"))
-        return arg_bad(r, "anchor", json_object_get(r->args, "anchor"),
-                       "not with a trigger: the cut is anchored on the centrosome where it will be");
+    if (a && (!json_is_object(a) || json_object_size(a) != 1 || !json_object_get(a, "angle_deg")))
+        return arg_bad(r, "anchor", a, "with a trigger only {\"angle_deg\": A}: the cut is "
+                       "anchored on the centrosome where it will be");
+    if (a && arg_number(r, a, "angle_deg", "anchor.angle_deg", angle, 1, -360, 360) < 0)
+        return -1;
     *trig = ops->begin(d, r, t, anchor);
     return *trig ? 0 : -1;
 }
@@ -432,11 +450,12 @@ static void cmd_cut(struct daemon *d, struct request *r)
     if (get_pattern(r, &pat))
         return;
     void *trig;
-    if (cut_anchor(d, r, anchor, &trig)) {
+    double angle;
+    if (cut_anchor(d, r, anchor, &angle, &trig)) {
         fesla_pattern_free(pat);
         return;
     }
-    struct plan_request *q = plan_request_for(d, pat, anchor, PLAN_FOR_CUT, partial);
+    struct plan_request *q = plan_request_for(d, pat, anchor, angle, PLAN_FOR_CUT, partial);
     /* a dry cut is planned exactly as the real one (and so cached for it), then only reported */
     struct pending *p = q ? pending_new(&d->pending, r, r->dry ? PENDING_PLAN : PENDING_CUT_PLAN) : NULL;
     if (!p) {

@@ -107,9 +107,11 @@ def test_cuts_at_phases():
     with Daemon(config=config()) as d:
         d.ok("acquire.start", path="r.h5", duration_s=60)
         osc = wait_valid(d)
-        for phase, deg in [("T_m", 90), ("T_p", 0), (200, 200)]:
+        for phase, deg, angle in [("T_m", 90, None), ("T_p", 0, None), (200, 200, 25.0)]:
             d.ok("arm", seconds=30)
-            r = d.ok("cut", pattern=FAR, trigger={"phase": phase, "timeout_s": 20}, timeout=30)
+            extra = {"anchor": {"angle_deg": angle}} if angle is not None else {}
+            r = d.ok("cut", pattern=FAR, trigger={"phase": phase, "timeout_s": 20}, timeout=30, **extra)
+            assert r["planned"]["embryo_angle_deg"] == (angle or 0.0), r["planned"]
             err = check_result(r, deg, osc)
             print("# %s: phase error %s deg, lead %.2f s" % (phase, err, r["trigger"]["lead_s"]))
         d.ok("acquire.stop")
