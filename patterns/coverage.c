@@ -1,34 +1,49 @@
 /* coverage.c — what share of the intended surface ended up inside a delivered voxel.
  *
  * The surface (minus keep-outs) is sampled on a regular grid in its own parameters, with
- * equal-area rings on spheres. Points are bucketed in a dense 3-D grid of cells the size of the
- * voxel's lateral radius, so marking one pulse touches only the handful of cells its ellipsoid
- * can reach. Up to COVERAGE_SETS sets of pulses (the same pulses as several stages of the box
- * put them, verify.c) are marked at once, one bit each, and measured per part. The sampling step grows for very large surfaces to keep memory bounded.
+ * equal-area rings on spheres, optionally jittered. The points are stored in the order of a
+ * 3-D grid of cells shaped like the voxel, so a pulse reaches only the cells next to its own.
+ * Up to COVERAGE_SETS sets of pulses (the same pulses as several stages of the box put them,
+ * verify.c) are marked, one bit each, and measured per part; a point every set covers leaves
+ * its cell's list of open points and is never read again. Two ways to mark, with the same
+ * result: pulse by pulse (coverage_mark_sets: the placement judge), or many pulses at once
+ * from the surface's side (coverage_mark_many: verification), where each open point looks for
+ * a pulse that covers it and stops at the first, instead of being tested again by every pulse
+ * that passes near it. The sampling step grows for very large surfaces to keep memory bounded.
+ * Pure: one object is used by one thread at a time.
  */
 #include "internal.h"
 
 #include <stdlib.h>
 #include <string.h>
 
+struct point {
+    float x[3];
+    float inv[2];  /* 1 / semi-axes^2 (lateral, axial) of its own part's voxel */
+    uint16_t hit;  /* one bit per set of pulses (up to COVERAGE_SETS) */
+    uint16_t part;
+};
+
 struct coverage {
     int64_t npts;
-    float *xyz;
-    uint16_t *hit; /* one bit per set of pulses (up to COVERAGE_SETS) */
+    struct point *pt; /* in cell order; in each cell the points some set still misses first */
     int nparts;
-    int64_t *part_start; /* points of part i are [part_start[i], part_start[i + 1]) */
-    double a2, c2;  /* the largest voxel's semi-axes squared (lateral, axial): the reach */
-    float (*inv)[2]; /* per point: 1 / semi-axes^2 of its own part's voxel */
-    double lo[3], cs;
+    int64_t *part_n;  /* points of each part */
+    int32_t *hits;    /* [part][COVERAGE_SETS]: points of the part each set covered */
+    double a2, c2;    /* the largest voxel's semi-axes squared (lateral, axial): the reach */
+    double lo[3], cs[3]; /* cells are the voxel's shape: taller along the optical axis */
     int nx, ny, nz;
-    int64_t *start; /* cell -> first point index (counting sort), size ncell+1 */
-    int64_t *idx;
+    int32_t *start; /* cell -> first point, size ncell + 1 */
+    int32_t *open;  /* cell -> how many of its points some set still misses */
     int reach_xy, reach_z;
+    int nsets;      /* sets marked so far; a point is done when all of them cover it */
+    uint16_t full;
 };
 
 struct sink {
     struct coverage *c;
     const fesla_pattern *pat;
+    int part;
     int64_t n, cap;
     bool oom;
     bool jitter; /* one point at a random place in each grid cell instead of its centre */
@@ -52,17 +67,22 @@ static void add_point(struct sink *s, const double x[3])
             return;
     if (s->n == s->cap) {
         int64_t cap = s->cap ? s->cap * 2 : 4096;
-        float *p = realloc(s->c->xyz, cap * 3 * sizeof *p);
+        struct point *p = realloc(s->c->pt, (size_t)cap * sizeof *p);
         if (!p) {
             s->oom = true;
             return;
         }
-        s->c->xyz = p;
+        s->c->pt = p;
         s->cap = cap;
     }
+    struct point *p = &s->c->pt[s->n++];
+    const struct part *q = &s->pat->parts[s->part];
     for (int k = 0; k < 3; k++)
-        s->c->xyz[3 * s->n + k] = (float)x[k];
-    s->n++;
+        p->x[k] = (float)x[k];
+    p->inv[0] = (float)(4 / sqr(q->lateral_um));
+    p->inv[1] = (float)(4 / sqr(q->axial_um));
+    p->hit = 0;
+    p->part = (uint16_t)s->part;
 }
 
 static void sample_part(struct sink *s, const struct part *p, double g)
@@ -119,6 +139,69 @@ struct coverage *coverage_new(const fesla_pattern *pat, double grid_um, int64_t 
     return coverage_new_sampled(pat, grid_um, max_points, false);
 }
 
+/* Points into cells of the grid (counting sort), so that marking reads them in memory order. */
+static int sort_into_cells(struct coverage *c)
+{
+    int64_t ncell = (int64_t)c->nx * c->ny * c->nz;
+    c->start = calloc(ncell + 1, sizeof *c->start);
+    c->open = malloc((ncell ? ncell : 1) * sizeof *c->open);
+    int32_t *cell = malloc(c->npts * sizeof *cell);
+    struct point *sorted = malloc(c->npts * sizeof *sorted);
+    if (!c->start || !c->open || !cell || !sorted) {
+        free(cell);
+        free(sorted);
+        return -1;
+    }
+    for (int64_t i = 0; i < c->npts; i++) {
+        const float *x = c->pt[i].x;
+        int ix = (int)((x[0] - c->lo[0]) / c->cs[0]);
+        int iy = (int)((x[1] - c->lo[1]) / c->cs[1]);
+        int iz = (int)((x[2] - c->lo[2]) / c->cs[2]);
+        cell[i] = (int32_t)(((int64_t)iz * c->ny + iy) * c->nx + ix);
+        c->start[cell[i] + 1]++;
+    }
+    for (int64_t k = 0; k < ncell; k++) {
+        c->open[k] = c->start[k + 1];
+        c->start[k + 1] += c->start[k];
+    }
+    /* fill each cell from its end (open[] counts down), keeping the points' order */
+    for (int64_t i = c->npts - 1; i >= 0; i--) {
+        int32_t k = cell[i];
+        sorted[c->start[k] + --c->open[k]] = c->pt[i];
+    }
+    for (int64_t k = 0; k < ncell; k++)
+        c->open[k] = c->start[k + 1] - c->start[k];
+    free(cell);
+    free(c->pt);
+    c->pt = sorted;
+    return 0;
+}
+
+static int make_grid(struct coverage *c)
+{
+    double hi[3], a = sqrt(c->a2), cz = sqrt(c->c2);
+    for (int k = 0; k < 3; k++)
+        c->lo[k] = INFINITY, hi[k] = -INFINITY;
+    for (int64_t i = 0; i < c->npts; i++)
+        for (int k = 0; k < 3; k++) {
+            c->lo[k] = fmin(c->lo[k], c->pt[i].x[k]);
+            hi[k] = fmax(hi[k], c->pt[i].x[k]);
+        }
+    double vol = 1;
+    for (int k = 0; k < 3; k++)
+        vol *= hi[k] - c->lo[k] + 2 * a;
+    /* at most 4e6 cells, and not many more than points: the cell table is cleared and summed */
+    double cs = fmax(a, cbrt(vol / fmin(4e6, fmax(4.0 * (double)c->npts, 4096))));
+    c->cs[0] = c->cs[1] = cs;
+    c->cs[2] = fmax(cs, cz);
+    c->nx = (int)((hi[0] - c->lo[0]) / c->cs[0]) + 1;
+    c->ny = (int)((hi[1] - c->lo[1]) / c->cs[1]) + 1;
+    c->nz = (int)((hi[2] - c->lo[2]) / c->cs[2]) + 1;
+    c->reach_xy = (int)ceil(a / c->cs[0]);
+    c->reach_z = (int)ceil(cz / c->cs[2]);
+    return sort_into_cells(c);
+}
+
 struct coverage *coverage_new_sampled(const fesla_pattern *pat, double grid_um,
                                       int64_t max_points, bool jitter)
 {
@@ -129,18 +212,24 @@ struct coverage *coverage_new_sampled(const fesla_pattern *pat, double grid_um,
     struct coverage *c = calloc(1, sizeof *c);
     if (!c)
         return NULL;
-    struct sink s = {c, pat, 0, 0, false, jitter};
+    struct sink s = {c, pat, 0, 0, 0, false, jitter};
     c->nparts = pat->nparts;
-    c->part_start = calloc(pat->nparts + 1, sizeof *c->part_start);
-    if (!c->part_start) {
-        free(c);
+    c->part_n = calloc(pat->nparts + 1, sizeof *c->part_n);
+    c->hits = calloc((size_t)pat->nparts * COVERAGE_SETS, sizeof *c->hits);
+    if (!c->part_n || !c->hits) {
+        coverage_free(c);
         return NULL;
     }
-    for (int i = 0; i < pat->nparts; i++) {
-        c->part_start[i] = s.n;
+    /* the first allocation large enough for the grid without keep-outs */
+    s.cap = (int64_t)(1.1 * area / (g * g)) + 64 * pat->nparts;
+    if (!(c->pt = malloc((size_t)s.cap * sizeof *c->pt)))
+        s.oom = true;
+    for (int i = 0; i < pat->nparts && !s.oom; i++) {
+        int64_t n0 = s.n;
+        s.part = i;
         sample_part(&s, &pat->parts[i], g);
+        c->part_n[i] = s.n - n0;
     }
-    c->part_start[pat->nparts] = s.n;
     c->npts = s.n;
     /* each point is covered by a pulse inside its own part's voxel (parts of a multi may
      * have their own spots); cells are searched as far as the largest voxel reaches */
@@ -151,73 +240,11 @@ struct coverage *coverage_new_sampled(const fesla_pattern *pat, double grid_um,
     }
     c->a2 = a * a;
     c->c2 = cz * cz;
-    c->inv = s.oom ? NULL : malloc((size_t)(s.n ? s.n : 1) * sizeof *c->inv);
-    if (!c->inv)
-        s.oom = true;
-    for (int i = 0; i < pat->nparts && !s.oom; i++)
-        for (int64_t q = c->part_start[i]; q < c->part_start[i + 1]; q++) {
-            c->inv[q][0] = (float)(4 / sqr(pat->parts[i].lateral_um));
-            c->inv[q][1] = (float)(4 / sqr(pat->parts[i].axial_um));
-        }
-    if (s.oom || c->npts == 0) {
-        if (!s.oom)
-            return c; /* empty surface: coverage is undefined, reported as 0 */
+    if (s.oom || (c->npts > 0 && make_grid(c))) {
         coverage_free(c);
         return NULL;
     }
-    double hi[3];
-    for (int k = 0; k < 3; k++)
-        c->lo[k] = INFINITY, hi[k] = -INFINITY;
-    for (int64_t i = 0; i < c->npts; i++)
-        for (int k = 0; k < 3; k++) {
-            c->lo[k] = fmin(c->lo[k], c->xyz[3 * i + k]);
-            hi[k] = fmax(hi[k], c->xyz[3 * i + k]);
-        }
-    double vol = 1;
-    for (int k = 0; k < 3; k++)
-        vol *= hi[k] - c->lo[k] + 2 * a;
-    /* at most 4e6 cells, and not many more than points: the cell table is cleared and summed */
-    c->cs = fmax(a, cbrt(vol / fmin(4e6, fmax(4.0 * (double)c->npts, 4096))));
-    c->nx = (int)((hi[0] - c->lo[0]) / c->cs) + 1;
-    c->ny = (int)((hi[1] - c->lo[1]) / c->cs) + 1;
-    c->nz = (int)((hi[2] - c->lo[2]) / c->cs) + 1;
-    c->reach_xy = (int)ceil(a / c->cs);
-    c->reach_z = (int)ceil(cz / c->cs);
-    int64_t ncell = (int64_t)c->nx * c->ny * c->nz;
-    c->start = calloc(ncell + 1, sizeof *c->start);
-    c->idx = malloc(c->npts * sizeof *c->idx);
-    c->hit = calloc(c->npts, sizeof *c->hit);
-    if (!c->start || !c->idx || !c->hit) {
-        coverage_free(c);
-        return NULL;
-    }
-    /* counting sort of points into cells */
-    int64_t *cell = malloc(c->npts * sizeof *cell);
-    if (!cell) {
-        coverage_free(c);
-        return NULL;
-    }
-    for (int64_t i = 0; i < c->npts; i++) {
-        int ix = (int)((c->xyz[3 * i] - c->lo[0]) / c->cs);
-        int iy = (int)((c->xyz[3 * i + 1] - c->lo[1]) / c->cs);
-        int iz = (int)((c->xyz[3 * i + 2] - c->lo[2]) / c->cs);
-        cell[i] = ((int64_t)iz * c->ny + iy) * c->nx + ix;
-        c->start[cell[i] + 1]++;
-    }
-    for (int64_t k = 0; k < ncell; k++)
-        c->start[k + 1] += c->start[k];
-    int64_t *fill = malloc((ncell + 1) * sizeof *fill);
-    if (!fill) {
-        free(cell);
-        coverage_free(c);
-        return NULL;
-    }
-    memcpy(fill, c->start, (ncell + 1) * sizeof *fill);
-    for (int64_t i = 0; i < c->npts; i++)
-        c->idx[fill[cell[i]]++] = i;
-    free(fill);
-    free(cell);
-    return c;
+    return c; /* no points (keep-outs took it all): coverage is undefined, reported as 0 */
 }
 
 void coverage_mark(struct coverage *c, const double x[3])
@@ -226,58 +253,211 @@ void coverage_mark(struct coverage *c, const double x[3])
     coverage_mark_sets(c, xs, 1);
 }
 
-static void mark_group(struct coverage *c, const double (*x)[3], int first, int nsets);
+/* More sets than before: points every earlier set covered are open again. */
+static void reopen(struct coverage *c, int nsets)
+{
+    c->nsets = nsets;
+    c->full = (uint16_t)((1u << nsets) - 1);
+    int64_t ncell = (int64_t)c->nx * c->ny * c->nz;
+    for (int64_t k = 0; k < ncell; k++)
+        c->open[k] = c->start[k + 1] - c->start[k];
+}
 
-/* One pulse as each set saw it. Sets whose positions lie within a cell of the first are
- * searched together (once around all of them), the others on their own. */
+static bool covers(const struct point *p, const double x[3])
+{
+    double dx = p->x[0] - x[0], dy = p->x[1] - x[1], dz = p->x[2] - x[2];
+    return (dx * dx + dy * dy) * p->inv[0] + dz * dz * p->inv[1] <= 1;
+}
+
+/* Point i of a cell is now covered by set s; points every set covers move behind the cell's
+ * open points, so that nothing reads them again. Returns the cell's new open count. */
+static int32_t hit(struct coverage *c, int32_t first, int32_t open, int32_t i, int s)
+{
+    struct point *p = &c->pt[i];
+    p->hit |= (uint16_t)(1u << s);
+    c->hits[(size_t)p->part * COVERAGE_SETS + s]++;
+    if (p->hit != c->full)
+        return open;
+    struct point t = *p;
+    *p = c->pt[first + open - 1];
+    c->pt[first + open - 1] = t;
+    return open - 1;
+}
+
+/* One pulse as each set saw it: every open point in the cells each position can reach. */
 void coverage_mark_sets(struct coverage *c, const double (*x)[3], int nsets)
 {
-    if (!c || c->npts == 0)
+    if (!c || c->npts == 0 || nsets < 1)
         return;
-    uint32_t done = 0;
+    if (nsets > c->nsets)
+        reopen(c, nsets);
+    int n[3] = {c->nx, c->ny, c->nz}, reach[3] = {c->reach_xy, c->reach_xy, c->reach_z};
     for (int s = 0; s < nsets; s++) {
-        if (done >> s & 1)
-            continue;
-        uint32_t group = 1u << s;
-        for (int t = s + 1; t < nsets; t++)
-            if (!(done >> t & 1) && v3_dist(x[s], x[t]) < 0.5 * c->cs)
-                group |= 1u << t;
-        done |= group;
-        mark_group(c, x, (int)group, nsets);
+        int i0[3], i1[3];
+        for (int k = 0; k < 3; k++) {
+            double f = floor((x[s][k] - c->lo[k]) / c->cs[k]);
+            i0[k] = (int)fmax(f - reach[k], 0);
+            i1[k] = (int)fmin(f + reach[k], n[k] - 1);
+        }
+        for (int z = i0[2]; z <= i1[2]; z++)
+            for (int y = i0[1]; y <= i1[1]; y++)
+                for (int xx = i0[0]; xx <= i1[0]; xx++) {
+                    int64_t cell = ((int64_t)z * c->ny + y) * c->nx + xx;
+                    int32_t first = c->start[cell], open = c->open[cell];
+                    for (int32_t i = first; i < first + open;) {
+                        int32_t was = open;
+                        if (!(c->pt[i].hit >> s & 1) && covers(&c->pt[i], x[s]))
+                            open = hit(c, first, open, i, s);
+                        i += open == was; /* a retired point's place holds the next one */
+                    }
+                    c->open[cell] = open;
+                }
     }
 }
 
-static void mark_group(struct coverage *c, const double (*x)[3], int group, int nsets)
+/* ---- many pulses at once, point by point ------------------------------------------------ */
+
+/* Pulses bucketed into the points' cells, widened by the reach so that every pulse that can
+ * touch a point has a cell, one grid per set: entries sorted by set, then cell, then pulse. */
+struct buckets {
+    int e[3];       /* widened grid: n + 2 reach per axis */
+    int64_t ncell;
+    int32_t *start; /* set * ncell + cell -> first entry, size nsets * ncell + 1 */
+    double (*x)[3];
+    int nrow;
+    int64_t row[64]; /* offsets of the rows of cells around a cell, its own row first */
+};
+
+static int64_t bucket_of(const struct coverage *c, const struct buckets *b, const double x[3])
 {
-    const uint16_t all = (uint16_t)group;
-    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-    for (int s = 0; s < nsets; s++)
-        for (int k = 0; k < 3 && (group >> s & 1); k++)
-            lo[k] = fmin(lo[k], x[s][k]), hi[k] = fmax(hi[k], x[s][k]);
-    int i0[3], i1[3], n[3] = {c->nx, c->ny, c->nz};
+    int i[3], r[3] = {c->reach_xy, c->reach_xy, c->reach_z};
     for (int k = 0; k < 3; k++) {
-        int reach = k < 2 ? c->reach_xy : c->reach_z;
-        i0[k] = (int)fmax(floor((lo[k] - c->lo[k]) / c->cs) - reach, 0);
-        i1[k] = (int)fmin(floor((hi[k] - c->lo[k]) / c->cs) + reach, n[k] - 1);
+        double f = floor((x[k] - c->lo[k]) / c->cs[k]) + r[k];
+        if (!(f >= 0 && f < b->e[k]))
+            return -1; /* beyond every point's reach */
+        i[k] = (int)f;
     }
-    for (int z = i0[2]; z <= i1[2]; z++)
-        for (int y = i0[1]; y <= i1[1]; y++)
-            for (int xx = i0[0]; xx <= i1[0]; xx++) {
-                int64_t cell = ((int64_t)z * c->ny + y) * c->nx + xx;
-                for (int64_t q = c->start[cell]; q < c->start[cell + 1]; q++) {
-                    int64_t i = c->idx[q];
-                    if ((c->hit[i] & all) == all)
-                        continue;
-                    const float *p = &c->xyz[3 * i];
-                    for (int s = 0; s < nsets; s++) {
-                        if (!(all >> s & 1) || (c->hit[i] >> s & 1))
-                            continue;
-                        double dx = p[0] - x[s][0], dy = p[1] - x[s][1], dz = p[2] - x[s][2];
-                        if ((dx * dx + dy * dy) * c->inv[i][0] + dz * dz * c->inv[i][1] <= 1)
-                            c->hit[i] |= (uint16_t)(1u << s);
+    return ((int64_t)i[2] * b->e[1] + i[1]) * b->e[0] + i[0];
+}
+
+static int fill_buckets(const struct coverage *c, struct buckets *b, const double (*x)[3],
+                        int64_t n, int nsets)
+{
+    int rx = c->reach_xy, rz = c->reach_z;
+    b->e[0] = c->nx + 2 * rx, b->e[1] = c->ny + 2 * rx, b->e[2] = c->nz + 2 * rz;
+    b->ncell = (int64_t)b->e[0] * b->e[1] * b->e[2];
+    b->row[b->nrow++] = 0;
+    for (int dz = -rz; dz <= rz; dz++)
+        for (int dy = -rx; dy <= rx; dy++)
+            if ((dz || dy) && b->nrow < 64)
+                b->row[b->nrow++] = ((int64_t)dz * b->e[1] + dy) * b->e[0];
+    if (b->nrow != (2 * rz + 1) * (2 * rx + 1))
+        return -1; /* reach of more than a few cells: mark pulse by pulse */
+    int64_t nkey = nsets * b->ncell;
+    b->start = calloc(nkey + 2, sizeof *b->start);
+    int32_t *key = malloc((n ? n : 1) * sizeof *key);
+    if (!b->start || !key) {
+        free(key);
+        return -1;
+    }
+    int64_t kept = 0;
+    for (int64_t e = 0; e < n; e++) {
+        int64_t k = bucket_of(c, b, x[e]);
+        key[e] = k < 0 ? -1 : (int32_t)((e % nsets) * b->ncell + k);
+        if (k >= 0)
+            b->start[key[e] + 2]++, kept++;
+    }
+    b->x = malloc((kept ? kept : 1) * sizeof *b->x);
+    if (!b->x) {
+        free(key);
+        return -1;
+    }
+    for (int64_t k = 0; k < nkey; k++)
+        b->start[k + 2] += b->start[k + 1];
+    /* start[k + 1] counts up as entries of key k are placed; then it is key k + 1's start */
+    for (int64_t e = 0; e < n; e++)
+        if (key[e] >= 0)
+            v3_copy(b->x[b->start[key[e] + 1]++], x[e]);
+    free(key);
+    return 0;
+}
+
+/* For each set that does not cover point p yet (in cell q of the widened grid): the pulse that
+ * covered the point searched before (a neighbour, most often covered by the same pulse), else
+ * every pulse of the set near p, its own row of cells first, until one covers it. */
+static void search_point(struct coverage *c, const struct buckets *b, int64_t q, struct point *p,
+                         double (*hint)[3])
+{
+    int w = 2 * c->reach_xy + 1;
+    for (uint32_t todo = c->full & ~(uint32_t)p->hit; todo; todo &= todo - 1) {
+        int s = __builtin_ctz(todo);
+        const double *x = hint[s];
+        if (!covers(p, x)) {
+            x = NULL;
+            const int32_t *st = b->start + s * b->ncell + q;
+            for (int j = 0; j < b->nrow && !x; j++)
+                for (int32_t e = st[b->row[j]], e1 = st[b->row[j] + w]; e < e1; e++)
+                    if (covers(p, b->x[e])) {
+                        x = b->x[e];
+                        v3_copy(hint[s], x);
+                        break;
+                    }
+        }
+        if (x) {
+            p->hit |= (uint16_t)(1u << s);
+            c->hits[(size_t)p->part * COVERAGE_SETS + s]++;
+        }
+    }
+}
+
+/* n pulses of nsets sets each (x[k * nsets + s]): the same marks as n calls of
+ * coverage_mark_sets, found the other way round. Each point still open looks for the pulses
+ * near it and stops at the first that covers it for each set: a point is tested against a
+ * handful of pulses instead of against every pulse that passes near it. */
+int coverage_mark_many(struct coverage *c, const double (*x)[3], int64_t n, int nsets)
+{
+    if (!c || c->npts == 0 || nsets < 1 || n < 1)
+        return 0;
+    if (nsets > c->nsets)
+        reopen(c, nsets);
+    struct buckets b = {{0}, 0, NULL, NULL, 0, {0}};
+    if (fill_buckets(c, &b, x, n * nsets, nsets)) {
+        free(b.start);
+        free(b.x);
+        for (int64_t k = 0; k < n; k++) /* the slow way, in little memory */
+            coverage_mark_sets(c, &x[k * nsets], nsets);
+        return 0;
+    }
+    int rx = c->reach_xy, rz = c->reach_z;
+    double hint[COVERAGE_SETS][3];
+    for (int s = 0; s < nsets; s++)
+        v3_set(hint[s], INFINITY, INFINITY, INFINITY);
+    for (int qz = 0; qz < c->nz; qz++)
+        for (int qy = 0; qy < c->ny; qy++)
+            for (int qx = 0; qx < c->nx; qx++) {
+                int64_t cell = ((int64_t)qz * c->ny + qy) * c->nx + qx;
+                int32_t first = c->start[cell], open = c->open[cell];
+                if (open == 0)
+                    continue;
+                /* the cell's own row in the widened grid, at its first x */
+                int64_t q = ((int64_t)(qz + rz) * b.e[1] + qy + rx) * b.e[0] + qx;
+                for (int32_t i = first; i < first + open;) {
+                    struct point *p = &c->pt[i];
+                    search_point(c, &b, q, p, hint);
+                    if (p->hit == c->full) {
+                        struct point t = *p;
+                        *p = c->pt[first + open - 1];
+                        c->pt[first + open - 1] = t;
+                        open--;
+                    } else {
+                        i++;
                     }
                 }
+                c->open[cell] = open;
             }
+    free(b.start);
+    free(b.x);
+    return 0;
 }
 
 double coverage_value(const struct coverage *c) { return coverage_part_value(c, 0, -1); }
@@ -287,29 +467,29 @@ double coverage_part_value(const struct coverage *c, int set, int part)
 {
     if (!c || c->npts == 0)
         return 0;
-    int64_t a = part < 0 ? 0 : c->part_start[part], b = part < 0 ? c->npts : c->part_start[part + 1];
-    if (b <= a)
+    int64_t h = 0, n = 0;
+    for (int i = part < 0 ? 0 : part; i < (part < 0 ? c->nparts : part + 1); i++) {
+        h += c->hits[(size_t)i * COVERAGE_SETS + set];
+        n += c->part_n[i];
+    }
+    if (n == 0)
         return 1; /* nothing of this part is left to cover (keep-outs took it all) */
-    int64_t h = 0;
-    for (int64_t i = a; i < b; i++)
-        h += (c->hit[i] >> set) & 1;
-    return (double)h / (double)(b - a);
+    return (double)h / (double)n;
 }
 
 int64_t coverage_part_points(const struct coverage *c, int part)
 {
-    return c && c->npts ? c->part_start[part + 1] - c->part_start[part] : 0;
+    return c && c->npts ? c->part_n[part] : 0;
 }
 
 void coverage_free(struct coverage *c)
 {
     if (!c)
         return;
-    free(c->xyz);
-    free(c->hit);
+    free(c->pt);
     free(c->start);
-    free(c->idx);
-    free(c->part_start);
-    free(c->inv);
+    free(c->open);
+    free(c->part_n);
+    free(c->hits);
     free(c);
 }

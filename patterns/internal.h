@@ -352,6 +352,9 @@ int64_t coverage_part_points(const struct coverage *c, int part);
 void coverage_mark(struct coverage *c, const double x[3]);
 #define COVERAGE_SETS 16
 void coverage_mark_sets(struct coverage *c, const double (*x)[3], int nsets);
+/* n pulses of nsets sets each, x[k * nsets + s]: the same marks as n coverage_mark_sets(),
+ * cheaper when pulses are dense. 0, or -1 out of memory (nothing marked). */
+int coverage_mark_many(struct coverage *c, const double (*x)[3], int64_t n, int nsets);
 double coverage_value(const struct coverage *c);
 double coverage_part_value(const struct coverage *c, int set, int part);
 void coverage_free(struct coverage *c);
@@ -361,7 +364,7 @@ void coverage_free(struct coverage *c);
 struct verify;
 struct verify *verify_new(const fesla_pattern *pat, const struct family *fam);
 void verify_pulse(struct verify *v, int part, const double (*pos)[3]);
-int verify_result(const struct verify *v, fesla_box_result *r, double *part_cov,
+int verify_result(struct verify *v, fesla_box_result *r, double *part_cov,
                   fesla_error *err);
 void verify_free(struct verify *v);
 

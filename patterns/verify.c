@@ -23,6 +23,9 @@
 #define VERIFY_DIAGONAL 4
 #define VERIFY_POINTS 10000.0
 #define VERIFY_MARGIN(s) ((s) == 0 ? 0.0007 : 0.002)
+/* Pulses are marked in batches of this many (coverage_mark_many): dense pulses are then
+ * cheaper to mark from the surface's side. */
+#define VERIFY_BATCH 16384
 
 struct verify {
     const fesla_pattern *pat;
@@ -34,6 +37,9 @@ struct verify {
     int64_t over[COVERAGE_SETS]; /* pulses beyond their part's tolerance */
     int64_t ko[COVERAGE_SETS];   /* pulses in a keep-out */
     double emax[COVERAGE_SETS];
+    double (*batch)[3]; /* [VERIFY_BATCH * nstage]: the pulses not yet marked, per stage */
+    int64_t nbatch;
+    bool oom;
 };
 
 /* Velocity-lag coefficient of member m on axis k, about the middle of the family. */
@@ -125,8 +131,9 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
     }
     double g = fmin(sqrt(area / VERIFY_POINTS), 0.5 * a);
     v->cov = coverage_new_sampled(pat, g, 250000, true);
-    if (!v->cov) {
-        free(v);
+    v->batch = malloc((size_t)VERIFY_BATCH * v->nstage * sizeof *v->batch);
+    if (!v->cov || !v->batch) {
+        verify_free(v);
         return NULL;
     }
     return v;
@@ -137,14 +144,23 @@ void verify_free(struct verify *v)
     if (!v)
         return;
     coverage_free(v->cov);
+    free(v->batch);
     free(v);
+}
+
+static void flush(struct verify *v)
+{
+    v->oom |= coverage_mark_many(v->cov, (const double(*)[3])v->batch, v->nbatch, v->nstage) != 0;
+    v->nbatch = 0;
 }
 
 /* A delivered pulse of part `part`, where each family member puts it (pos[member][axis]). */
 void verify_pulse(struct verify *v, int part, const double (*pos)[3])
 {
     const struct part *p = &v->pat->parts[part];
-    double x[COVERAGE_SETS][3];
+    if (v->nbatch == VERIFY_BATCH)
+        flush(v);
+    double(*x)[3] = &v->batch[v->nbatch++ * v->nstage];
     for (int s = 0; s < v->nstage; s++) {
         for (int k = 0; k < 3; k++)
             x[s][k] = pos[v->combo[s][k]][k];
@@ -157,7 +173,6 @@ void verify_pulse(struct verify *v, int part, const double (*pos)[3])
                 break;
             }
     }
-    coverage_mark_sets(v->cov, (const double(*)[3])x, v->nstage);
     v->pulses++;
 }
 
@@ -169,10 +184,16 @@ static const char *part_name(const struct part *p, char *buf, size_t n)
 
 /* The verdict. Fills r and part_cov[nparts] (worst over the stages); returns 0 if the plan
  * keeps the guarantee everywhere it was checked, else -1 with err naming the worst miss. */
-int verify_result(const struct verify *v, fesla_box_result *r, double *part_cov,
-                  fesla_error *err)
+int verify_result(struct verify *v, fesla_box_result *r, double *part_cov, fesla_error *err)
 {
+    flush(v);
     memset(r, 0, sizeof *r);
+    if (v->oom) { /* some pulses were never marked: no verdict */
+        fesla__error(err, "plan", "", "out of memory");
+        if (err)
+            err->code = FESLA_ERROR_NOMEM;
+        return -1;
+    }
     r->stages = v->nstage;
     r->coverage = r->coverage_nominal = 1;
     const fesla_pattern *pat = v->pat;

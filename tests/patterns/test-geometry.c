@@ -184,6 +184,62 @@ static void test_placement_judge(void **st)
     fesla_pattern_free(pat);
 }
 
+/* Coverage marked many pulses at once, from the surface's side (coverage_mark_many, what the
+ * plan's verification uses), is the coverage marked pulse by pulse: the same share for every
+ * set and part, on surfaces of every type, with own spots per part, pulses in sets that lag
+ * one another along a path, scattered pulses and pulses far outside the surface's cells. */
+static void test_coverage_many_is_pulse_by_pulse(void **st)
+{
+    (void)st;
+    static const char *const js[] = {
+        "{\"type\":\"plane\",\"normal\":[0.3,0.2,1],\"width\":3,\"height\":2,"
+        "\"keep_out\":[{\"center\":[0.5,0,0],\"radius\":0.4}]}",
+        "{\"type\":\"arc\",\"axis\":[0,0,1],\"radius\":2,\"start_deg\":30,\"span_deg\":120,\"height\":1.5}",
+        "{\"type\":\"cup\",\"radius\":1.5,\"opening\":[1,0.2,0.1],\"opening_half_angle_deg\":40}",
+        "{\"type\":\"multi\",\"parts\":[{\"type\":\"plane\",\"normal\":[0,1,0],\"width\":2,"
+        "\"height\":1,\"spot\":{\"lateral_um\":0.3,\"axial_um\":0.8}},{\"type\":\"cylinder\","
+        "\"center\":[1,2,0],\"axis\":[0,1,1],\"radius\":1,\"length\":1}]}"};
+    enum { SETS = 7, PULSES = 3000 };
+    static double x[PULSES * SETS][3];
+    for (size_t k = 0; k < sizeof js / sizeof js[0]; k++) {
+        fesla_error e;
+        fesla_pattern *pat = fesla_pattern_parse(js[k], strlen(js[k]), &e);
+        assert_non_null(pat);
+        for (int i = 0; i < PULSES; i++) {
+            /* a path over the surface's box, each set a little behind or ahead of it */
+            double t = 0.004 * i, path[3] = {2.5 * sin(3.1 * t), 2.5 * cos(7.3 * t), 1.2 * sin(t)};
+            for (int s = 0; s < SETS; s++)
+                for (int a = 0; a < 3; a++)
+                    x[i * SETS + s][a] = i % 97 == 0   ? 40 * (urand() - 0.5)
+                                         : i % 13 == 0 ? 6 * (urand() - 0.5)
+                                                       : path[a] + 0.08 * (s - 3) * (a + 1) +
+                                                             0.02 * (urand() - 0.5);
+        }
+        struct coverage *one = coverage_new_sampled(pat, 0.05, 250000, true);
+        struct coverage *many = coverage_new_sampled(pat, 0.05, 250000, true);
+        assert_non_null(one);
+        assert_non_null(many);
+        for (int i = 0; i < PULSES; i++)
+            coverage_mark_sets(one, (const double(*)[3])x[i * SETS], SETS);
+        for (int i = 0, n; i < PULSES; i += n) { /* batches of every size */
+            n = 1 + (int)(urand() * 900);
+            n = n < PULSES - i ? n : PULSES - i;
+            assert_int_equal(coverage_mark_many(many, (const double(*)[3])x[i * SETS], n, SETS), 0);
+        }
+        double lowest = 1;
+        for (int s = 0; s < SETS; s++)
+            for (int part = -1; part < pat->nparts; part++) {
+                double a = coverage_part_value(one, s, part), b = coverage_part_value(many, s, part);
+                assert_true(a == b);
+                lowest = fmin(lowest, a);
+            }
+        assert_true(lowest > 0.01 && lowest < 0.99); /* neither nothing nor everything */
+        coverage_free(one);
+        coverage_free(many);
+        fesla_pattern_free(pat);
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -192,6 +248,7 @@ int main(void)
         cmocka_unit_test(test_cups),
         cmocka_unit_test(test_voxel_radius),
         cmocka_unit_test(test_placement_judge),
+        cmocka_unit_test(test_coverage_many_is_pulse_by_pulse),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
