@@ -101,6 +101,7 @@ struct part {
     double a[3], e1[3], e2[3];
     double radius;
     double start, span;  /* arc: start angle and span; cylinder: 0 and 2 pi */
+    double edge[2][2];   /* (cos, sin) of start and of start + span: the span's edges */
     double length;       /* arc height or cylinder length, along a */
     double half_angle;   /* cup opening half-angle */
     double cos_half, sin_half;

@@ -356,6 +356,8 @@ static int parse_surface(struct ctx *c, const json_t *obj, const char *type, str
             p.start = 0;
             p.span = 2 * M_PI;
         }
+        for (int k = 0; k < 2; k++)
+            p.edge[k][0] = cos(p.start + k * p.span), p.edge[k][1] = sin(p.start + k * p.span);
         v3_normalize(p.a, axis);
         if (angle_frame(c, "axis", json_object_get(obj, "axis"), p.a, p.e1, p.e2))
             return -1;

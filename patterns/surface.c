@@ -18,7 +18,9 @@ static double plane_distance(const struct part *p, const double x[3])
 }
 
 /* Part of a cylinder: inside the angular span the nearest point shares the point's angle;
- * outside it lies on the nearer straight edge of the patch. */
+ * outside it lies on the nearer straight edge of the patch. Which side of the span's edges the
+ * point lies on is told by cross products, without the atan2 that used to cost as much as the
+ * rest of the planner's gate on arcs. */
 static double arc_distance(const struct part *p, const double x[3])
 {
     double q[3];
@@ -29,17 +31,18 @@ static double arc_distance(const struct part *p, const double x[3])
     double rho = sqrt(r1 * r1 + r2 * r2);
     if (p->span >= 2 * M_PI - 1e-12)
         return sqrt(sqr(rho - p->radius) + dh * dh);
-    double ang = atan2(r2, r1) - p->start;
-    ang = ang - 2 * M_PI * floor(ang / (2 * M_PI)); /* [0, 2pi) */
-    if (ang <= p->span)
+    const double *d0 = p->edge[0], *d1 = p->edge[1];
+    double after_start = d0[0] * r2 - d0[1] * r1, before_end = r1 * d1[1] - r2 * d1[0];
+    bool inside = p->span <= M_PI ? after_start >= 0 && before_end >= 0
+                                  : !(after_start < 0 && before_end < 0);
+    if (inside)
         return sqrt(sqr(rho - p->radius) + dh * dh);
-    /* nearer edge: angular distance to start (going down) or to start+span (going up) */
-    double to_end = ang - p->span, to_start = 2 * M_PI - ang;
-    double th = p->start + (to_end < to_start ? p->span : 0);
+    /* the nearer edge is the one at the smaller angle from the point's */
+    const double *d = r1 * d1[0] + r2 * d1[1] > r1 * d0[0] + r2 * d0[1] ? d1 : d0;
     double e[3];
     double hc = clampd(h, -p->length / 2, p->length / 2);
     for (int i = 0; i < 3; i++)
-        e[i] = p->c[i] + p->radius * (cos(th) * p->e1[i] + sin(th) * p->e2[i]) + hc * p->a[i];
+        e[i] = p->c[i] + p->radius * (d[0] * p->e1[i] + d[1] * p->e2[i]) + hc * p->a[i];
     return v3_dist(x, e);
 }
 
