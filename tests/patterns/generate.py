@@ -16,10 +16,15 @@ p99 <= tolerance, coverage >= 99.9 % nominal and >= 99.5 % at every corner, no p
 keep-out, and the limits kept.
 
     generate.py [--count N] [--seed S] [--corners ci|all] [--shrink] [--json]
+                [--min-pass P] [--min-class-pass Q]
     generate.py --case FILE.json...          judge given patterns (regression cases)
 
 Prints one line per failure and a table of pass and refusal rates per class; exits 1 if
-any accepted plan failed the judge, or a refusal named no field.
+any accepted plan failed the judge, or a refusal named no field. Refusing is honest but it is
+not a way out: a generated run also fails if fewer than P of all its patterns (default 0.9)
+or fewer than Q of any class's (default 0.5, classes of 5 patterns or more) pass, and a
+regression case (--case: each was shrunk from a pattern that must be cut) fails if it is
+refused.
 """
 import argparse
 import json
@@ -326,6 +331,8 @@ def main(argv):
     ap.add_argument("--shrink", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--case", nargs="*")
+    ap.add_argument("--min-pass", type=float, default=0.9)
+    ap.add_argument("--min-class-pass", type=float, default=0.5)
     a = ap.parse_args(argv)
     cases = []
     if a.case is not None:
@@ -339,29 +346,47 @@ def main(argv):
     t0 = time.time()
     for i, (cls, p) in enumerate(cases):
         v, detail = verdict(p, a.corners)
-        s = stats.setdefault(cls, {"n": 0, "pass": 0, "refused": 0, "fail": 0})
+        if v == "refused" and a.case is not None:
+            v, detail = "FAIL", "refused, and this case must be cut: " + detail
+        s = stats.setdefault(cls, {"n": 0, "pass": 0, "refused": 0, "empty": 0, "fail": 0})
         s["n"] += 1
         s[{"pass": "pass", "refused": "refused", "FAIL": "fail"}[v]] += 1
+        # refused because no surface lies outside the pattern's own keep-outs
+        s["empty"] += v == "refused" and "nothing to cut" in detail
         if v == "FAIL":
             small = shrink(p, a.corners) if a.shrink else p
             fails.append((cls, detail, small))
             print("FAIL %s #%d: %s\n  %s" % (cls, i, detail, json.dumps(small)), flush=True)
         elif v == "refused" and a.case is None and os.environ.get("GENERATE_VERBOSE"):
             print("refused %s #%d: %s\n  %s" % (cls, i, detail, json.dumps(p)), flush=True)
-    tot = {"n": 0, "pass": 0, "refused": 0, "fail": 0}
-    print("%-20s %6s %7s %8s %6s" % ("class", "n", "pass%", "refused%", "fail"))
+    tot = {"n": 0, "pass": 0, "refused": 0, "empty": 0, "fail": 0}
+    print("%-20s %6s %7s %8s %6s %6s" % ("class", "n", "pass%", "refused%", "empty%", "fail"))
+
+    def row(name, s, tail=""):
+        n = max(1, s["n"])
+        print("%-20s %6d %7.1f %8.1f %6.1f %6d%s" % (name, s["n"], 100.0 * s["pass"] / n,
+                                                     100.0 * s["refused"] / n,
+                                                     100.0 * s["empty"] / n, s["fail"], tail))
     for cls in sorted(stats):
-        s = stats[cls]
         for k in tot:
-            tot[k] += s[k]
-        print("%-20s %6d %7.1f %8.1f %6d" % (cls, s["n"], 100.0 * s["pass"] / s["n"],
-                                             100.0 * s["refused"] / s["n"], s["fail"]))
-    print("%-20s %6d %7.1f %8.1f %6d   (%.0f s)" % ("all", tot["n"], 100.0 * tot["pass"] / max(1, tot["n"]),
-                                                100.0 * tot["refused"] / max(1, tot["n"]), tot["fail"],
-                                                time.time() - t0))
+            tot[k] += stats[cls][k]
+        row(cls, stats[cls])
+    row("all", tot, "   (%.0f s; empty: refused as nothing to cut, part of refused)" %
+        (time.time() - t0))
     if a.json:
         print(json.dumps({"seed": a.seed, "count": tot["n"], "classes": stats, "total": tot}))
-    return 1 if fails else 0
+    low = []
+    if a.case is None:
+        if tot["pass"] < a.min_pass * tot["n"]:
+            low.append("all: %d of %d pass, below %.2f" % (tot["pass"], tot["n"], a.min_pass))
+        for cls in sorted(stats):
+            s = stats[cls]
+            if s["n"] >= 5 and s["pass"] < a.min_class_pass * s["n"]:
+                low.append("%s: %d of %d pass, below %.2f" % (cls, s["pass"], s["n"],
+                                                             a.min_class_pass))
+    for line in low:
+        print("TOO MANY REFUSED " + line)
+    return 1 if fails or low else 0
 
 
 if __name__ == "__main__":
