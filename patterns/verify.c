@@ -229,7 +229,14 @@ int verify_result(struct verify *v, fesla_box_result *r, double *part_cov, fesla
     }
     char name[128], val[96];
     const struct part *p = &pat->parts[wp];
-    if (v->pulses == 0 || worst_short > 0) {
+    int64_t points = 0;
+    for (int i = 0; i < pat->nparts; i++)
+        points += coverage_part_points(v->cov, i);
+    if (points == 0) {
+        /* not a plan that falls short: there is no surface outside the keep-outs */
+        fesla__error(err, "pattern", "", "nothing to cut: the whole surface lies inside keep-outs");
+        return -1; /* FESLA_ERROR_INVALID: no speed or density helps */
+    } else if (v->pulses == 0 || worst_short > 0) {
         double c = coverage_part_value(v->cov, ws, wp);
         snprintf(val, sizeof val, "coverage %.4f < %.4g", c,
                  (ws == 0 ? FESLA_COVERAGE_NOMINAL : FESLA_COVERAGE_BOX) + VERIFY_MARGIN(ws));
