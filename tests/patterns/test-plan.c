@@ -324,6 +324,30 @@ static void unplannable(const fesla_pattern *p, const fesla_plan_options *o, con
                  pl ? "a plan" : "refusal", e.code, e.field, e.problem, e.value);
 }
 
+/* An arc (the generator drew it) whose every point lies inside its keep-outs has nothing to
+ * cut: an invalid pattern, said at once and even with allow_partial, not "coverage 0". */
+static void test_surface_inside_keep_outs(void **st)
+{
+    (void)st;
+    fesla_pattern *p = pat("{\"type\":\"arc\",\"radius\":3.885,\"start_deg\":-159.12,"
+                           "\"span_deg\":0.1485,\"height\":1.378,\"axis\":[-0.0017,0.0007,1],"
+                           "\"center\":[1.4663,0.9398,0.3955],\"keep_out\":[{\"center\":"
+                           "[-2.1627,-0.4492,0.9415],\"radius\":2.84}]}");
+    fesla_plan_options o;
+    fesla_plan_options_default(&o);
+    for (int partial = 0; partial < 2; partial++) {
+        o.allow_partial = partial;
+        fesla_error e;
+        memset(&e, 0, sizeof e);
+        fesla_plan *pl = fesla_plan_create(p, &model, &o, &e);
+        assert_null(pl);
+        assert_int_equal(e.code, FESLA_ERROR_INVALID);
+        assert_string_equal(e.field, "pattern");
+        assert_non_null(strstr(e.problem, "nothing to cut"));
+    }
+    fesla_pattern_free(p);
+}
+
 /* A surface partly beyond the stage's range cannot be cut completely: refused, or cut where
  * it can be and called partial when asked for. */
 static void test_stage_range_clips(void **st)
@@ -461,6 +485,7 @@ int main(void)
         cmocka_unit_test(test_far_from_origin),
         cmocka_unit_test(test_keep_out_never_hit),
         cmocka_unit_test(test_stage_range_clips),
+        cmocka_unit_test(test_surface_inside_keep_outs),
         cmocka_unit_test(test_keep_outs_on_every_raster),
         cmocka_unit_test(test_auto_keeps_the_shorter),
         cmocka_unit_test(test_low_coverage_is_refused),
