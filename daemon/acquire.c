@@ -364,6 +364,11 @@ static void *writer_main(void *arg)
             if (m->type == ACQ_TIMELINE) {
                 on_timeline(&w, m);
                 acq_msg_free(m);
+            } else if (m->type == ACQ_CUT && m->now) { /* a running cut: on disk at once */
+                file_cut(&w, m);
+                acq_msg_free(m);
+                if (!atomic_load(&q->failed) && q->a.ops->flush(q->st, err, sizeof err))
+                    set_error(q, "%s", err);
             } else if (m->type == ACQ_CUT) {
                 struct acq_msg **c = realloc(w.cuts, (w.ncuts + 1) * sizeof *c);
                 if (c) {

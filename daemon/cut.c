@@ -28,6 +28,7 @@
 #include <string.h>
 
 #define POLL_MS 2 /* how often a running cut is checked */
+#define PROGRESS_NS 100000000LL /* the trace so far goes to the record this often */
 
 struct run {
     struct motion_ctx *c;
@@ -49,6 +50,8 @@ struct run {
     int64_t lease_ns, t_open, t_renew;
     int tripped;
     int gate_failed;             /* the picker itself failed: its safe() may not have reached it */
+    size_t sent;                 /* trace rows already sent to the record while running */
+    int64_t t_sent;
 };
 
 /* A driver's message without its device's name in front, when we put it there ourselves. */
@@ -437,6 +440,39 @@ static int check_devices(struct run *r, int64_t now)
     return check_stage(r) || check_gate(r) || check_shutter(r, now);
 }
 
+/* Recorder sample i as the record keeps it: t, the sample frame, gate and shutter as they
+ * acted on the beam (as far as known: a shutter still open counts as open). */
+static void trace_row(const struct run *r, size_t i, double row[6])
+{
+    const struct prepared *P = r->P;
+    double t = r->tr[i].n / P->opt.rate_hz, p[3];
+    calibration_to_sample(&P->cal, P->anchor, r->tr[i].act_um, p);
+    row[0] = t, row[1] = p[0], row[2] = p[1], row[3] = p[2];
+    row[4] = delivery_gate_at(&r->dl, t);
+    row[5] = delivery_shutter_at(&r->dl, t);
+}
+
+/* The trace so far to the control thread, so that the run file has it if the daemon dies
+ * mid-cut. Never waits: a row that cannot go now goes with the next. */
+static void progress(struct run *r, int64_t now)
+{
+    if (now - r->t_sent < PROGRESS_NS || r->ntr <= r->sent)
+        return;
+    r->t_sent = now;
+    atomic_store(&r->j->pulses_so_far, (long long)r->npulse);
+    size_t n = r->ntr - r->sent;
+    struct motion_msg m = {.type = MSG_CUT_PROGRESS, .job = r->j, .nrows = n};
+    if (!(m.rows = malloc(n * sizeof *m.rows)))
+        return;
+    for (size_t i = 0; i < n; i++)
+        trace_row(r, r->sent + i, m.rows[i]);
+    if (motion_send(r->c, &m, 0)) {
+        free(m.rows);
+        return;
+    }
+    r->sent += n;
+}
+
 static void phase_watch(struct run *r)
 {
     static const char *why[] = {"", "aborted by a client", "disarmed", "arming expired",
@@ -471,6 +507,7 @@ static void phase_watch(struct run *r)
         if (check_devices(r, now)) /* still running, or a device that stopped answering? */
             return;
         motion_report(r->c, 0, NULL);
+        progress(r, now);
     }
 }
 
@@ -532,20 +569,13 @@ static void judge(struct run *r)
 /* The trace in the sample frame, with gate and shutter as they acted on the beam. */
 static void record(struct run *r)
 {
-    const struct prepared *P = r->P;
     struct job *j = r->j;
     j->executed = r->ntr;
     j->trace = malloc((r->ntr ? r->ntr : 1) * sizeof *j->trace);
     if (!j->trace)
         return;
-    for (size_t i = 0; i < r->ntr; i++) {
-        double t = r->tr[i].n / P->opt.rate_hz, p[3];
-        calibration_to_sample(&P->cal, P->anchor, r->tr[i].act_um, p);
-        double *row = j->trace[i];
-        row[0] = t, row[1] = p[0], row[2] = p[1], row[3] = p[2];
-        row[4] = delivery_gate_at(&r->dl, t);
-        row[5] = delivery_shutter_at(&r->dl, t);
-    }
+    for (size_t i = 0; i < r->ntr; i++)
+        trace_row(r, i, j->trace[i]);
     j->ntrace = r->ntr;
 }
 

@@ -572,6 +572,7 @@ static void launch(struct daemon *d, struct pending *p, struct prepared *P, json
     j->complete = cut_done;
     atomic_init(&j->abort, ABORT_NONE);
     atomic_init(&j->abort_ns, 0);
+    atomic_init(&j->pulses_so_far, 0);
     j->prep = P;
     prepared_ref(j->prep);
     j->cut_id = p->cut_id;

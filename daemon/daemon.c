@@ -63,6 +63,10 @@ static void on_motion(struct daemon *d)
         case MSG_CUT_STARTED:
             jobs_started(d, m.job);
             break;
+        case MSG_CUT_PROGRESS:
+            jobs_progress(d, m.job, (const double(*)[6])m.rows, m.nrows);
+            free(m.rows);
+            break;
         case MSG_JOB_DONE:
             jobs_finished(d, m.job);
             break;

@@ -45,6 +45,13 @@ void jobs_started(struct daemon *d, struct job *j)
             d->job_listeners[i]->started(d->job_listeners[i]->ctx, d, j);
 }
 
+void jobs_progress(struct daemon *d, struct job *j, const double (*rows)[6], size_t n)
+{
+    for (int i = 0; i < d->njob_listeners; i++)
+        if (d->job_listeners[i]->progress)
+            d->job_listeners[i]->progress(d->job_listeners[i]->ctx, d, j, rows, n);
+}
+
 void jobs_finished(struct daemon *d, struct job *j)
 {
     if (d->job == j)

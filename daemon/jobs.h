@@ -9,6 +9,8 @@
 #ifndef FESLAD_JOBS_H
 #define FESLAD_JOBS_H
 
+#include <stddef.h>
+
 struct daemon;
 struct job;
 
@@ -17,6 +19,9 @@ struct job_listener {
     void (*submitted)(void *ctx, struct daemon *d, const struct job *j); /* to the motion thread */
     void (*started)(void *ctx, struct daemon *d, const struct job *j);   /* a cut's wave started */
     void (*finished)(void *ctx, struct daemon *d, const struct job *j);  /* back, with results */
+    /* a running cut's trace so far, in order: the next n rows of what job->trace will be */
+    void (*progress)(void *ctx, struct daemon *d, const struct job *j, const double (*rows)[6],
+                     size_t n);
 };
 
 #define JOB_LISTENERS 8
@@ -27,6 +32,7 @@ void jobs_unlisten(struct daemon *d, const struct job_listener *l);
 /* The job runs next: d->job is set, listeners hear of it, the motion thread gets it. */
 void jobs_submit(struct daemon *d, struct job *j);
 void jobs_started(struct daemon *d, struct job *j);
+void jobs_progress(struct daemon *d, struct job *j, const double (*rows)[6], size_t n);
 /* Back from the motion thread: complete(), the listeners, then the job is freed. */
 void jobs_finished(struct daemon *d, struct job *j);
 /* A job runs, or a cut is being planned. */

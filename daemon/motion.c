@@ -27,9 +27,9 @@ void job_free(struct job *j)
     free(j);
 }
 
-void motion_send(struct motion_ctx *c, const struct motion_msg *msg, int wait)
+int motion_send(struct motion_ctx *c, const struct motion_msg *msg, int wait)
 {
-    zmq_send(c->sock, msg, sizeof *msg, wait ? 0 : ZMQ_DONTWAIT);
+    return zmq_send(c->sock, msg, sizeof *msg, wait ? 0 : ZMQ_DONTWAIT) == (int)sizeof *msg ? 0 : -1;
 }
 
 int motion_report(struct motion_ctx *c, int force, struct motion_msg *out)

@@ -64,7 +64,8 @@ struct job {
     fesla_placement_stats measured;
     int64_t pulses_counted;          /* by the picker, -1 if it cannot count */
     int64_t last_pulse_ns;           /* CLOCK_MONOTONIC of the last pulse the picker logged, 0 */
-    atomic_llong abort_ns;           /* when the control thread had stopped the beam, 0 */
+    atomic_llong abort_ns;           /* when the control thread stopped the beam, 0 */
+    atomic_llong pulses_so_far;      /* reconstructed while it runs, for the record */
     double first_pulse_s, last_pulse_s; /* reconstructed, s from the start */
     double (*trace)[6];              /* t_s, x, y, z (sample frame), gate, shutter as acted */
     size_t ntrace;
@@ -82,7 +83,7 @@ struct motion_snapshot {
     uint32_t cut_id;                 /* the cut running, 0 if none */
 };
 
-enum motion_msg_type { MSG_SNAPSHOT = 1, MSG_JOB_DONE, MSG_FAULT, MSG_CUT_STARTED };
+enum motion_msg_type { MSG_SNAPSHOT = 1, MSG_JOB_DONE, MSG_FAULT, MSG_CUT_STARTED, MSG_CUT_PROGRESS };
 
 struct motion_msg {
     int type;
@@ -90,6 +91,8 @@ struct motion_msg {
     struct motion_snapshot snap;     /* SNAPSHOT */
     int code;                        /* FAULT: enum fesla_status */
     char message[320];
+    double (*rows)[6];               /* CUT_PROGRESS: the trace's next rows (as job->trace), */
+    size_t nrows;                    /* the receiver's to free */
 };
 
 struct motion {

@@ -15,7 +15,8 @@ struct motion_ctx {
     int tracing;       /* a wave runs: the trail gets the recorder's trace, not snapshots */
 };
 
-void motion_send(struct motion_ctx *c, const struct motion_msg *msg, int wait);
+/* 0 when sent (without wait it may not be, at the high-water mark). */
+int motion_send(struct motion_ctx *c, const struct motion_msg *msg, int wait);
 /* Read the devices and tell the control thread, at most every SNAPSHOT_NS unless forced;
  * returns 1 (and the snapshot in *out if given) when it read them. */
 int motion_report(struct motion_ctx *c, int force, struct motion_msg *out);

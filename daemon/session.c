@@ -45,6 +45,8 @@ struct session {
     double mb_s;
     struct job_listener listener; /* moves and cuts, for the timeline and the record */
     const struct acq_tap *tap;     /* the tracker's, or NULL */
+    uint32_t cut_id;           /* the running cut whose row this run's file has, 0 if none */
+    size_t cut_sent;           /* its trace rows sent to the writer so far */
 };
 
 static const struct subsystem session_subsystem;
@@ -254,6 +256,7 @@ static int start_run(struct daemon *d, struct session *ss, const struct acq_args
         return -1;
     }
     ss->acq = q;
+    ss->cut_id = 0; /* a cut that began before this run is filed when it ends */
     snprintf(ss->path, sizeof ss->path, "%s", a->path);
     ss->next_progress = fesla_now_ns() + 1000000000LL;
     ss->last_bytes = 0;
@@ -540,31 +543,67 @@ static void span(struct session *ss, int kind, uint32_t id, int64_t t0, int64_t 
     to_writer(ss, m);
 }
 
+/* A cut's row with trace rows to append (the writer copies what it keeps). */
+static struct acq_msg *cut_msg(const struct job *j, const double (*rows)[6], size_t n)
+{
+    struct acq_msg *c = calloc(1, sizeof *c);
+    if (!c)
+        return NULL;
+    c->type = ACQ_CUT;
+    c->cut.id = j->cut_id;
+    c->cut.frame_first = c->cut.frame_last = -1;
+    c->pattern = strdup(j->prep->pattern_json);
+    if (n && (c->trace = malloc(n * sizeof *c->trace)))
+        memcpy(c->trace, rows, n * sizeof *c->trace);
+    c->cut.ntrace = c->trace ? n : 0;
+    return c;
+}
+
+/* While the cut runs, its row says what a reader finds if the file is closed before the cut
+ * ends, or the daemon dies: the cut was interrupted, and its trace so far follows. Filed at
+ * once and flushed (`now`); the row is updated in place when the cut ends. Only the fields
+ * the motion thread no longer writes are read here. */
+static void file_running_cut(struct session *ss, const struct job *j, const double (*rows)[6],
+                             size_t n)
+{
+    struct acq_msg *c = cut_msg(j, rows, n);
+    if (!c)
+        return;
+    c->now = 1;
+    c->cut.running = 1;
+    c->t0_ns = j->t_start_ns;
+    c->t1_ns = INT64_MAX;
+    c->cut.t_start_ns = j->t_start_unix_ns;
+    c->cut.status = "interrupted";
+    c->cut.pulses = (uint64_t)atomic_load(&j->pulses_so_far);
+    c->reason = strdup("the record ends here: the run file closed (acquire.stop, a camera lost) "
+                       "or the daemon died while the cut was running");
+    c->cut.model_rms_um = c->cut.model_max_um = NAN;
+    ss->cut_sent += c->cut.ntrace;
+    to_writer(ss, c);
+}
+
 static void file_cut(struct session *ss, const struct job *j)
 {
     static const char *status[] = {"running", "done", "aborted", "failed"};
-    struct acq_msg *c = calloc(1, sizeof *c);
+    size_t sent = ss->cut_id == j->cut_id && ss->cut_sent <= j->ntrace ? ss->cut_sent : 0;
+    struct acq_msg *c = cut_msg(j, (const double(*)[6])j->trace, j->ntrace);
+    ss->cut_id = 0;
     if (!c)
         return;
-    c->type = ACQ_CUT;
+    c->cut.trace_from = sent;
     c->t0_ns = j->t_start_ns;
     c->t1_ns = j->t_end_ns;
-    c->cut = (struct store_cut){j->cut_id, j->t_start_unix_ns, j->t_end_unix_ns, -1, -1,
-                                status[j->status < 4 ? j->status : 3], NULL, NULL,
-                                (uint64_t)j->measured.pulses, j->measured.err_p99_um,
-                                j->measured.err_max_um, j->measured.coverage, NULL, j->ntrace,
-                                0, 0, 0, NULL, NULL, 0};
-    c->pattern = strdup(j->prep->pattern_json);
+    c->cut.t_start_ns = j->t_start_unix_ns;
+    c->cut.t_end_ns = j->t_end_unix_ns;
+    c->cut.status = status[j->status < 4 ? j->status : 3];
+    c->cut.pulses = (uint64_t)j->measured.pulses;
+    c->cut.err_p99_um = j->measured.err_p99_um;
+    c->cut.err_max_um = j->measured.err_max_um;
+    c->cut.coverage = j->measured.coverage;
     c->reason = strdup(j->reason);
     model_check_record(&j->check, &c->cut.model_rms_um, &c->cut.model_max_um, &c->cut.model_drift,
                        &c->model_check);
-    if (j->ntrace && (c->trace = malloc(j->ntrace * sizeof *c->trace)))
-        memcpy(c->trace, j->trace, j->ntrace * sizeof *c->trace);
-    else
-        c->cut.ntrace = 0;
-    if (c->trace) /* for the OME-TIFF's regions of interest */
-        c->noutline = cut_outline(&j->prep->cal, j->prep->from, (const double(*)[6])c->trace,
-                                  c->cut.ntrace, 1500, &c->outline);
     to_writer(ss, c);
 }
 
@@ -578,8 +617,24 @@ static void job_submitted(void *ctx, struct daemon *d, const struct job *j)
 static void job_started(void *ctx, struct daemon *d, const struct job *j)
 {
     (void)d;
-    if (j->kind == JOB_CUT)
-        span(ctx, SPAN_CUT, j->cut_id, j->t_start_ns, INT64_MAX, j->prep);
+    struct session *ss = ctx;
+    if (j->kind != JOB_CUT)
+        return;
+    span(ctx, SPAN_CUT, j->cut_id, j->t_start_ns, INT64_MAX, j->prep);
+    if (!ss->acq)
+        return;
+    ss->cut_id = j->cut_id;
+    ss->cut_sent = 0;
+    file_running_cut(ss, j, NULL, 0);
+}
+
+static void job_progress(void *ctx, struct daemon *d, const struct job *j, const double (*rows)[6],
+                         size_t n)
+{
+    (void)d;
+    struct session *ss = ctx;
+    if (ss->acq && j->kind == JOB_CUT && ss->cut_id == j->cut_id)
+        file_running_cut(ss, j, rows, n);
 }
 
 static void job_finished(void *ctx, struct daemon *d, const struct job *j)
@@ -627,7 +682,7 @@ static int session_start(struct daemon *d, void **st, char *err, size_t n)
     }
     daemon_watch(d, ss->sock, -1, on_writer, ss);
     bus_listen(&d->bus, on_event, ss);
-    ss->listener = (struct job_listener){ss, job_submitted, job_started, job_finished};
+    ss->listener = (struct job_listener){ss, job_submitted, job_started, job_finished, job_progress};
     jobs_listen(d, &ss->listener);
     *st = ss;
     return 0;

@@ -231,6 +231,19 @@ static int append(hid_t d, hsize_t *count, hid_t type, const void *rows, hsize_t
     return 0;
 }
 
+/* Overwrite row k of a 1-D table (a running cut's row, updated when it ends). */
+static int put_row(hid_t d, hsize_t k, hid_t type, const void *row)
+{
+    hid_t fs = H5Dget_space(d);
+    hsize_t start[1] = {k}, cnt[1] = {1};
+    H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, NULL, cnt, NULL);
+    hid_t ms = H5Screate_simple(1, cnt, NULL);
+    herr_t rc = H5Dwrite(d, type, ms, fs, H5P_DEFAULT, row);
+    H5Sclose(ms);
+    H5Sclose(fs);
+    return rc < 0 ? -1 : 0;
+}
+
 static int h5_open(struct store **out, const char *path, const struct store_info *info, char *err,
                    size_t n)
 {
@@ -371,21 +384,28 @@ static int h5_cut(struct store *s, const struct store_cut *c, char *err, size_t 
     r->model_rms_um = c->model_rms_um, r->model_max_um = c->model_max_um;
     r->model_drift = (uint8_t)c->model_drift;
     fit(r->model_check, sizeof r->model_check, c->model_check_json ? c->model_check_json : "null");
-    int rc = append(s->cuts, &s->ncuts, s->t_cut, r, 1, 1);
+    size_t row = 0;
+    while (row < s->ncut_ids && s->cut_ids[row] != c->id)
+        row++;
+    int known = row < s->ncut_ids;
+    int rc = known ? put_row(s->cuts, row, s->t_cut, r) : append(s->cuts, &s->ncuts, s->t_cut, r, 1, 1);
     free(r);
     if (rc)
         return h5fail(s, err, n, "writing a cut");
-    double(*rows)[7] = malloc((c->ntrace ? c->ntrace : 1) * sizeof *rows);
+    size_t from = c->running || c->trace_from > c->ntrace ? 0 : c->trace_from, m = c->ntrace - from;
+    double(*rows)[7] = malloc((m ? m : 1) * sizeof *rows);
     if (!rows)
         return h5fail(s, err, n, "out of memory");
-    for (size_t i = 0; i < c->ntrace; i++) {
+    for (size_t i = 0; i < m; i++) {
         rows[i][0] = c->id;
-        memcpy(&rows[i][1], c->trace[i], 6 * sizeof(double));
+        memcpy(&rows[i][1], c->trace[from + i], 6 * sizeof(double));
     }
-    rc = append(s->trace_log, &s->ntrace, H5T_NATIVE_DOUBLE, rows, c->ntrace, 7);
+    rc = append(s->trace_log, &s->ntrace, H5T_NATIVE_DOUBLE, rows, m, 7);
     free(rows);
     if (rc)
         return h5fail(s, err, n, "writing a trace");
+    if (known)
+        return 0;
     uint32_t *ids = realloc(s->cut_ids, (s->ncut_ids + 1) * sizeof *ids);
     if (ids) {
         s->cut_ids = ids;

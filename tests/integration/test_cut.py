@@ -9,6 +9,8 @@ import os
 import tempfile
 import time
 
+import numpy as np
+
 from harness import Daemon, events, pattern, run_tests
 from pulselog import PulseLog
 
@@ -17,10 +19,10 @@ SERVO = 1 / 20000.0
 GATE_DELAY = 5e-6
 
 
-def sim_config(stage="", shutter="", gate="", safety=""):
+def sim_config(stage="", shutter="", gate="", safety="", camera=""):
     return ("[stage]\ndriver = sim\nworld = t\n%s\n[shutter]\ndriver = sim\nworld = t\n%s\n"
-            "[gate]\ndriver = sim\nworld = t\n%s\n[camera]\ndriver = sim\nworld = t\n"
-            "[safety]\n%s\n" % (stage, shutter, gate, safety))
+            "[gate]\ndriver = sim\nworld = t\n%s\n[camera]\ndriver = sim\nworld = t\n%s\n"
+            "[safety]\n%s\n" % (stage, shutter, gate, camera, safety))
 
 
 def test_cut_reports_what_was_cut():
@@ -275,10 +277,69 @@ def test_fault_clear_retests_the_shutter():
         assert d.ok("status")["state"] == "fault"
 
 
+def cut_rows(path, crashed=False):
+    import subprocess
+    import h5py
+    if crashed:  # a SWMR file left open by a killed writer
+        subprocess.run(["h5clear", "-s", path], capture_output=True)
+    with h5py.File(path, "r") as f:
+        cuts = [(int(r["id"]), r["status"].decode(), int(r["pulses"]), r["reason"].decode())
+                for r in f["cuts"][:]]
+        log = f["trace_log"][:]
+        traces = {k: f["traces"][k][:] for k in f["traces"]}
+    return cuts, log, traces
+
+
+def test_a_running_cut_is_in_the_file():
+    """The cut's row is in the run file from its start: a cut running when the file closes
+    (acquire.stop, the camera lost) or when the daemon is killed is there, `interrupted`, with
+    its trace so far; a cut that ends has one row, updated, and its whole trace once."""
+    arc = pattern("cylinder_open_y")
+    for how in ("done", "stop", "camera", "kill"):
+        cam = "fault_from = wave\nfault_lost_after_s = 0.3" if how == "camera" else ""
+        d = Daemon(sim_config(camera=cam))
+        try:
+            a = d.ok("acquire.start", path=how + ".h5", frames=2000, interval_s=0.02,
+                     exposure_ms=5, roi=[0, 0, 64, 64])
+            d.ok("arm", seconds=30)
+            if how == "done":
+                r = d.ok("cut", pattern=arc, anchor=ANCHOR, timeout=30)
+                d.ok("acquire.stop")
+            else:
+                d.ok("cut", pattern=arc, anchor=ANCHOR, wait=False)
+                end = time.time() + 10  # until the wave has run a while (not a wall-time bound)
+                while time.time() < end and not d.ok("status")["health"]["picker"]["delivered"]:
+                    time.sleep(0.01)
+                time.sleep(0.25)
+                if how == "stop":
+                    d.ok("acquire.stop", timeout=20)
+                elif how == "camera":
+                    while time.time() < end and d.ok("status")["acquisition"] is not None:
+                        time.sleep(0.02)
+                else:
+                    d.proc.kill()
+                    d.proc.wait()
+        finally:
+            d.stop()
+        cuts, log, traces = cut_rows(a["path"], crashed=how == "kill")
+        assert len(cuts) == 1 and cuts[0][0] == 1, (how, cuts)
+        mine = log[log[:, 0] == 1]
+        if how == "done":
+            assert cuts[0][1] == "done" and cuts[0][2] == r["pulses"], (cuts, r)
+            assert len(mine) == len(traces["1"]) == 11197, (len(mine), len(traces["1"]))
+            assert (traces["1"] == mine[:, 1:]).all()
+        else:
+            assert cuts[0][1] == "interrupted" and "record ends here" in cuts[0][3], (how, cuts)
+            assert 0 < len(mine) < 11197 and cuts[0][2] > 0, (how, len(mine), cuts)
+            t = mine[:, 1]
+            assert (abs(t - t[0] - np.arange(len(t)) / 20000.0) < 1e-9).all(), how  # no gap
+
+
 if __name__ == "__main__":
     run_tests([test_cut_reports_what_was_cut, test_keep_out_and_pixel_anchor,
                test_abort_closes_the_beam_within_a_servo_period, test_disarm_mid_cut,
                test_arming_expires, test_following_error_faults_and_latches,
                test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
                test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans,
-               test_every_device_is_watched_during_a_cut, test_fault_clear_retests_the_shutter])
+               test_every_device_is_watched_during_a_cut, test_fault_clear_retests_the_shutter,
+               test_a_running_cut_is_in_the_file])
