@@ -5,7 +5,7 @@
  * One subcommand per API command (see `feslactl help` and `feslactl CMD --help`), plus
  * `watch` (the event stream), `protocol run|--dry-run` and `keygen`. Replies print as text, or
  * as JSON with --json. A daemon error prints its code and message and exits 1; bad usage
- * exits 2; no daemon (a timeout) exits 3.
+ * exits 2; no daemon (a timeout) exits 3; a cut that did not end done exits 4.
  */
 #include "fesla-client.h"
 #include "params.h"
@@ -895,10 +895,13 @@ static int cmd_cut(int argc, char **argv)
         return 2;
     }
     fesla_client_error e;
-    if (trig)
-        return done(fesla_call(C, "cut", json_pack("{sosbso}", "pattern", p, "wait", wait, "trigger", trig), &e),
-                    &e, show_cut);
-    return done(fesla_cut(C, p, &a, wait, &e), &e, show_cut);
+    json_t *res = trig ? fesla_call(C, "cut", json_pack("{sosbso}", "pattern", p, "wait", wait, "trigger", trig), &e)
+                       : fesla_cut(C, p, &a, wait, &e);
+    /* a cut that did not do what was asked (incomplete, aborted, failed) is not a success */
+    const char *st = res ? json_string_value(json_object_get(res, "status")) : NULL;
+    int short_of_it = st && strcmp(st, "done") && strcmp(st, "running") && strcmp(st, "partial");
+    int rc = done(res, &e, show_cut);
+    return rc ? rc : short_of_it ? 4 : 0;
 }
 
 static int simple(int argc, char **argv, const char *cmd, const char *help,
@@ -1503,7 +1506,8 @@ static const char HELP[] =
     "  --key FILE     this client's CURVE secret key; --server-key FILE the server's public key\n"
     "  --timeout S    how long to wait for a reply (default 30)\n"
     "  --json         print replies as JSON\n"
-    "exit status: 0 ok, 1 the daemon refused (its message is printed), 2 bad usage, 3 no daemon\n";
+    "exit status: 0 ok, 1 the daemon refused (its message is printed), 2 bad usage, 3 no daemon,\n"
+    "4 a cut that did not end done (incomplete, aborted, failed)\n";
 
 int main(int argc, char **argv)
 {

@@ -564,6 +564,12 @@ static void judge(struct run *r)
     fesla_placement_result(pl, &s);
     r->j->measured.coverage = s.coverage;
     fesla_placement_free(pl);
+    if (r->j->status == CUT_DONE && s.coverage < r->j->min_coverage) {
+        r->j->status = CUT_INCOMPLETE;
+        snprintf(r->j->reason, sizeof r->j->reason,
+                 "coverage %.4f measured from the trace is below %.4f: the surface is not fully cut",
+                 s.coverage, r->j->min_coverage);
+    }
 }
 
 /* The trace in the sample frame, with gate and shutter as they acted on the beam. */

@@ -28,6 +28,10 @@ static const struct subsystem cuts_subsystem;
 
 static struct cuts *state(struct daemon *d) { return subsystem_state(d, &cuts_subsystem); }
 
+/* The planner's promise on the nominal model (docs/planner.md): a cut that ran to its end with
+ * less, measured from its own trace, is incomplete. */
+#define CUT_MIN_COVERAGE 0.999
+
 static json_t *vec3(const double v[3]) { return json_pack("[fff]", v[0], v[1], v[2]); }
 
 /* ---- arguments ---------------------------------------------------------------------------- */
@@ -282,12 +286,6 @@ static void plan_done(struct daemon *d, struct plan_request *q)
 }
 
 /* ---- cuts ------------------------------------------------------------------------------------- */
-
-static const char *cut_status_name(int s)
-{
-    static const char *n[] = {"running", "done", "aborted", "failed"};
-    return s >= 0 && s <= 3 ? n[s] : "failed";
-}
 
 /* The times of a cut, on both clocks: Unix for people, monotonic to compare with the devices. */
 static void cut_times(json_t *o, const struct job *j)
@@ -579,6 +577,7 @@ static void launch(struct daemon *d, struct pending *p, struct prepared *P, json
     j->received_ns = r->received_ns;
     j->follow_tol_um = d->cfg.safety.following_tolerance_um;
     j->start_at_ns = start_at, j->start_by_ns = start_by;
+    j->min_coverage = CUT_MIN_COVERAGE;
     p->kind = PENDING_JOB;
     json_decref(p->extra);
     p->extra = facts;

@@ -18,6 +18,12 @@
 
 #define SNAPSHOT_NS 20000000LL /* 20 ms between snapshots */
 
+const char *cut_status_name(int s)
+{
+    static const char *n[CUT_STATUSES] = {"running", "done", "aborted", "failed", "incomplete"};
+    return s >= 0 && s < CUT_STATUSES ? n[s] : "failed";
+}
+
 void job_free(struct job *j)
 {
     if (!j)

@@ -26,7 +26,11 @@
 #include <stdint.h>
 
 enum job_kind { JOB_MOVE = 1, JOB_CUT, JOB_CLEAR_FAULT, JOB_OTHER /* has run() */ };
-enum cut_status { CUT_RUNNING = 0, CUT_DONE, CUT_ABORTED, CUT_FAILED };
+/* A cut that ran to its end but whose trace shows it short of its promise (coverage) is
+ * incomplete, never done. */
+enum cut_status { CUT_RUNNING = 0, CUT_DONE, CUT_ABORTED, CUT_FAILED, CUT_INCOMPLETE, CUT_STATUSES };
+/* "running", "done", "aborted", "failed", "incomplete" */
+const char *cut_status_name(int status);
 enum abort_reason { ABORT_NONE = 0, ABORT_CLIENT, ABORT_DISARMED, ABORT_EXPIRED, ABORT_FAULT,
                     ABORT_EXIT };
 
@@ -52,6 +56,7 @@ struct job {
     double follow_tol_um;
     int64_t start_at_ns;             /* CLOCK_MONOTONIC: a phase-triggered wave starts then (0: asap) */
     int64_t start_by_ns;             /* ... and fails rather than start later than this */
+    double min_coverage;             /* measured below this, a cut that ran through is incomplete */
     /* results */
     int ok;
     char code[24], message[320];     /* API error when !ok */

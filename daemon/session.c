@@ -585,7 +585,6 @@ static void file_running_cut(struct session *ss, const struct job *j, const doub
 
 static void file_cut(struct session *ss, const struct job *j)
 {
-    static const char *status[] = {"running", "done", "aborted", "failed"};
     size_t sent = ss->cut_id == j->cut_id && ss->cut_sent <= j->ntrace ? ss->cut_sent : 0;
     struct acq_msg *c = cut_msg(j, (const double(*)[6])j->trace, j->ntrace);
     ss->cut_id = 0;
@@ -596,7 +595,7 @@ static void file_cut(struct session *ss, const struct job *j)
     c->t1_ns = j->t_end_ns;
     c->cut.t_start_ns = j->t_start_unix_ns;
     c->cut.t_end_ns = j->t_end_unix_ns;
-    c->cut.status = status[j->status < 4 ? j->status : 3];
+    c->cut.status = cut_status_name(j->status);
     c->cut.pulses = (uint64_t)j->measured.pulses;
     c->cut.err_p99_um = j->measured.err_p99_um;
     c->cut.err_max_um = j->measured.err_max_um;

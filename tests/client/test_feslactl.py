@@ -145,6 +145,7 @@ def test_fault_clear_and_errors():
         ctl(d, "arm", "5")
         r = ctl(d, "--json", "cut", "--pattern", ARC, "--at-stage", "100,100,100")
         assert json.loads(r.stdout)["status"] in ("aborted", "failed"), r
+        assert r.returncode == 4, r  # a cut that did not end done is not a success
         r = ctl(d, "arm", "5")
         assert r.returncode == 1 and r.stderr.startswith("feslactl: fault:"), r
         r = ctl(d, "fault", "clear")

@@ -335,6 +335,25 @@ def test_a_running_cut_is_in_the_file():
             assert (abs(t - t[0] - np.arange(len(t)) / 20000.0) < 1e-9).all(), how  # no gap
 
 
+def test_a_cut_short_of_its_coverage_is_incomplete():
+    """A stage pushed 1.5 um off its path 0.1 s into the cut (inside max_deviation_um, and a
+    tolerance opened to 5 um so nothing aborts it) runs to its end, but the coverage measured
+    from its trace falls short: the cut is incomplete, not done, in the reply and the file."""
+    conf = sim_config(stage="fault_following_at_s = 0.1\nfault_following_um = 1.5",
+                      safety="following_tolerance_um = 5")
+    with Daemon(conf) as d:
+        a = d.ok("acquire.start", path="short.h5", frames=2000, interval_s=0.02, exposure_ms=5,
+                 roi=[0, 0, 64, 64])
+        d.ok("arm", seconds=10)
+        r = d.ok("cut", pattern=pattern("cylinder_open_y"), anchor=ANCHOR, timeout=30)
+        assert r["status"] == "incomplete" and r["coverage"] < 0.999, r
+        assert "coverage" in r["reason"] and r["duration_s"] == r["planned"]["duration_s"], r
+        assert d.ok("status")["last_cut"]["status"] == "incomplete"
+        d.ok("acquire.stop")
+    cuts, _, _ = cut_rows(a["path"])
+    assert cuts[0][1] == "incomplete", cuts
+
+
 if __name__ == "__main__":
     run_tests([test_cut_reports_what_was_cut, test_keep_out_and_pixel_anchor,
                test_abort_closes_the_beam_within_a_servo_period, test_disarm_mid_cut,
@@ -342,4 +361,4 @@ if __name__ == "__main__":
                test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
                test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans,
                test_every_device_is_watched_during_a_cut, test_fault_clear_retests_the_shutter,
-               test_a_running_cut_is_in_the_file])
+               test_a_running_cut_is_in_the_file, test_a_cut_short_of_its_coverage_is_incomplete])
