@@ -67,14 +67,18 @@ static void trip(struct run *r, int status, int code, const char *fmt, ...)
 static void trip(struct run *r, int status, int code, const char *fmt, ...)
 {
     struct instrument *in = r->in;
-    int64_t off = fesla_now_ns(); /* nothing passes the picker once its safe() is called */
+    long long zero = 0; /* from here until abort_ns every path is closed */
+    atomic_compare_exchange_strong(&r->j->abort_from_ns, &zero, fesla_now_ns());
     instrument_beam_safe(in);
     int64_t shut = fesla_now_ns(); /* the shutter has been told to close by now */
     struct fesla_derr e;
     in->stage->ops->abort(in->stage, &e);
+    zero = 0;
+    atomic_compare_exchange_strong(&r->j->abort_ns, &zero, fesla_now_ns());
     if (r->t_start) {
-        long long when = atomic_load(&r->j->abort_ns); /* the control thread may have been first */
-        double t = ((when && when < off ? when : off) - r->t_start) * 1e-9;
+        /* the control thread or the watchdog may have been first */
+        long long when = atomic_load(&r->j->abort_from_ns);
+        double t = ((when ? when : fesla_now_ns()) - r->t_start) * 1e-9;
         if (!r->gate_failed && r->dl.r.stop_at_s > t) /* nothing passes the picker after this */
             r->dl.r.stop_at_s = t;
         /* a failed picker is not trusted to have closed: the record follows the gate line, which
@@ -290,7 +294,7 @@ static int phase_open_beam(struct run *r)
     }
     r->t_open = r->t_renew = fesla_now_ns();
     /* from here the beam may come on: every device and this thread are watched */
-    watchdog_arm(&r->c->m->wd, r->j->cut_id, &r->j->abort_ns);
+    watchdog_arm(&r->c->m->wd, r->j->cut_id, &r->j->abort_ns, &r->j->abort_from_ns);
     if ((rc = WATCHED(r, WATCH_GATE, in->gate->ops->enable(in->gate, 1, &e))) || silent(r, rc, &e)) {
         if (r->tripped)
             return -1;
@@ -593,6 +597,14 @@ static void picker_record(struct run *r)
     struct fesla_gate_status g1;
     if (r->counts && in->gate->ops->status(in->gate, &g1, &e) == FESLA_OK)
         r->j->pulses_counted = (int64_t)(g1.delivered - r->g0.delivered);
+    long long diff = (long long)r->j->pulses_counted - (long long)r->j->measured.pulses;
+    if (r->j->pulses_counted < 0 && r->t_start)
+        snprintf(r->j->pulses_note, sizeof r->j->pulses_note,
+                 "the picker could not be read: pulses are the trace's reconstruction alone");
+    else if (r->j->pulses_counted >= 0 && diff)
+        snprintf(r->j->pulses_note, sizeof r->j->pulses_note,
+                 "the picker counted %lld %s pulses than the stage's trace shows%s", llabs(diff),
+                 diff > 0 ? "more" : "fewer", diff > 0 ? " (delivered after the trace ends)" : "");
     struct fesla_pulse pl[512];
     size_t got;
     while (in->gate->ops->read_pulses(in->gate, pl, 512, &got, &e) == FESLA_OK && got)

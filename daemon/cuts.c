@@ -302,26 +302,15 @@ static void cut_times(json_t *o, const struct job *j)
     json_object_set_new(o, "received_monotonic_ns", json_integer(j->received_ns));
 }
 
-/* The trace and the picker each count the delivered pulses; where they differ, say by how
- * much and why the trace may be short (it ends where the recorder stopped answering). */
+/* The trace and the picker each count the delivered pulses; where they differ, by how much
+ * and why (the trace ends where the recorder stopped answering). */
 static void pulses_note(json_t *o, const struct job *j)
 {
-    if (!j->t_start_ns)
-        return;
-    if (j->pulses_counted < 0) {
-        json_object_set_new(o, "pulses_note", json_string(
-            "the picker could not be read: pulses are the trace's reconstruction alone"));
-        return;
-    }
-    long long diff = (long long)j->pulses_counted - (long long)j->measured.pulses;
-    if (!diff)
-        return;
-    json_object_set_new(o, "pulses_difference", json_integer(diff));
-    char text[200];
-    snprintf(text, sizeof text, "the picker counted %lld %s pulses than the stage's trace shows%s",
-             llabs(diff), diff > 0 ? "more" : "fewer",
-             diff > 0 ? " (delivered after the trace ends)" : "");
-    json_object_set_new(o, "pulses_note", json_string(text));
+    if (j->pulses_counted >= 0 && j->pulses_counted != (int64_t)j->measured.pulses)
+        json_object_set_new(o, "pulses_difference",
+                            json_integer(j->pulses_counted - (int64_t)j->measured.pulses));
+    if (j->pulses_note[0])
+        json_object_set_new(o, "pulses_note", json_string(j->pulses_note));
 }
 
 static json_t *cut_json(struct job *j)
@@ -570,6 +559,7 @@ static void launch(struct daemon *d, struct pending *p, struct prepared *P, json
     j->complete = cut_done;
     atomic_init(&j->abort, ABORT_NONE);
     atomic_init(&j->abort_ns, 0);
+    atomic_init(&j->abort_from_ns, 0);
     atomic_init(&j->pulses_so_far, 0);
     j->prep = P;
     prepared_ref(j->prep);

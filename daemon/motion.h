@@ -68,8 +68,11 @@ struct job {
     size_t executed;                 /* wave samples that ran */
     fesla_placement_stats measured;
     int64_t pulses_counted;          /* by the picker, -1 if it cannot count */
+    char pulses_note[200];           /* where trace and picker differ: by how much, and why */
     int64_t last_pulse_ns;           /* CLOCK_MONOTONIC of the last pulse the picker logged, 0 */
-    atomic_llong abort_ns;           /* when the control thread stopped the beam, 0 */
+    atomic_llong abort_ns;           /* when the beam was stopped by then (after safe()), 0 */
+    atomic_llong abort_from_ns;      /* and just before: the record's pulses stop here, so it
+                                        never claims one the picker did not pass */
     atomic_llong pulses_so_far;      /* reconstructed while it runs, for the record */
     double first_pulse_s, last_pulse_s; /* reconstructed, s from the start */
     double (*trace)[6];              /* t_s, x, y, z (sample frame), gate, shutter as acted */

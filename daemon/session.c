@@ -576,6 +576,7 @@ static void file_running_cut(struct session *ss, const struct job *j, const doub
     c->cut.t_start_ns = j->t_start_unix_ns;
     c->cut.status = "interrupted";
     c->cut.pulses = (uint64_t)atomic_load(&j->pulses_so_far);
+    c->cut.pulses_counted = -1;
     c->reason = strdup("the record ends here: the run file closed (acquire.stop, a camera lost) "
                        "or the daemon died while the cut was running");
     c->cut.model_rms_um = c->cut.model_max_um = NAN;
@@ -597,10 +598,14 @@ static void file_cut(struct session *ss, const struct job *j)
     c->cut.t_end_ns = j->t_end_unix_ns;
     c->cut.status = cut_status_name(j->status);
     c->cut.pulses = (uint64_t)j->measured.pulses;
+    c->cut.pulses_counted = j->pulses_counted;
     c->cut.err_p99_um = j->measured.err_p99_um;
     c->cut.err_max_um = j->measured.err_max_um;
     c->cut.coverage = j->measured.coverage;
-    c->reason = strdup(j->reason);
+    /* the reason, and where trace and picker differ, that too */
+    if (asprintf(&c->reason, "%s%s%s", j->reason, j->reason[0] && j->pulses_note[0] ? "; " : "",
+                 j->pulses_note) < 0)
+        c->reason = NULL;
     model_check_record(&j->check, &c->cut.model_rms_um, &c->cut.model_max_um, &c->cut.model_drift,
                        &c->model_check);
     to_writer(ss, c);

@@ -41,7 +41,8 @@ struct store_cut {
     int64_t t_start_ns, t_end_ns;  /* Unix */
     int64_t frame_first, frame_last; /* -1 if none */
     const char *status, *pattern_json, *reason;
-    uint64_t pulses;
+    uint64_t pulses;                /* reconstructed from the trace */
+    int64_t pulses_counted;         /* by the picker itself, -1 if unknown */
     double err_p99_um, err_max_um, coverage;
     const double (*trace)[6];      /* t_s, x, y, z (sample frame), gate, shutter */
     size_t ntrace;

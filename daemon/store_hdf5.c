@@ -46,6 +46,7 @@ struct cut_row {
     uint64_t pulses;
     double err_p99_um, err_max_um, coverage;
     char reason[REASON_LEN];
+    int64_t pulses_counted; /* by the picker itself, -1 if it could not be read */
     double model_rms_um, model_max_um; /* the trace against the plan's model (model_check.h) */
     uint8_t model_drift;
     char model_check[MODEL_CHECK_LEN];
@@ -140,6 +141,7 @@ static hid_t cut_type(void)
     H5Tinsert(t, "err_max_um", HOFFSET(struct cut_row, err_max_um), H5T_NATIVE_DOUBLE);
     H5Tinsert(t, "coverage", HOFFSET(struct cut_row, coverage), H5T_NATIVE_DOUBLE);
     H5Tinsert(t, "reason", HOFFSET(struct cut_row, reason), sr);
+    H5Tinsert(t, "pulses_counted", HOFFSET(struct cut_row, pulses_counted), H5T_NATIVE_INT64);
     hid_t sm = string_type(MODEL_CHECK_LEN);
     H5Tinsert(t, "model_rms_um", HOFFSET(struct cut_row, model_rms_um), H5T_NATIVE_DOUBLE);
     H5Tinsert(t, "model_max_um", HOFFSET(struct cut_row, model_max_um), H5T_NATIVE_DOUBLE);
@@ -380,6 +382,7 @@ static int h5_cut(struct store *s, const struct store_cut *c, char *err, size_t 
     fit(r->pattern, sizeof r->pattern, c->pattern_json);
     fit(r->reason, sizeof r->reason, c->reason);
     r->pulses = c->pulses;
+    r->pulses_counted = c->pulses_counted;
     r->err_p99_um = c->err_p99_um, r->err_max_um = c->err_max_um, r->coverage = c->coverage;
     r->model_rms_um = c->model_rms_um, r->model_max_um = c->model_max_um;
     r->model_drift = (uint8_t)c->model_drift;

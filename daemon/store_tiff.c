@@ -376,9 +376,11 @@ static int tiff_cut(struct store *s, const struct store_cut *c, char *err, size_
     snprintf(line, sizeof line,
              "{\"type\": \"cut\", \"id\": %u, \"t_start_ns\": %lld, \"t_end_ns\": %lld, "
              "\"frame_first\": %lld, \"frame_last\": %lld, \"status\": \"%s\", \"pulses\": %llu, "
+             "\"pulses_counted\": %lld, "
              "\"err_p99_um\": %.6g, \"err_max_um\": %.6g, \"coverage\": %.6g, \"reason\": ",
              c->id, (long long)c->t_start_ns, (long long)c->t_end_ns, (long long)c->frame_first,
-             (long long)c->frame_last, c->status, (unsigned long long)c->pulses, c->err_p99_um,
+             (long long)c->frame_last, c->status, (unsigned long long)c->pulses,
+             (long long)c->pulses_counted, c->err_p99_um,
              c->err_max_um, c->coverage);
     side_line(s, line);
     side_string(s, c->reason);

@@ -28,14 +28,16 @@ const char *watchdog_device_name(int device)
 /* The beam by every path: the picker, the shutter, and the stage stop (its lines low). */
 static void trip(struct watchdog *w, int64_t now)
 {
+    long long zero = 0;
+    atomic_llong *ab = atomic_load(&w->abort_ns), *from = atomic_load(&w->abort_from_ns);
+    if (from) /* from here until abort_ns every path is closed */
+        atomic_compare_exchange_strong(from, &zero, now);
     instrument_beam_safe(w->in);
     w->in->stage->ops->safe(w->in->stage);
     atomic_store(w->fault, 1);
-    atomic_llong *ab = atomic_load(&w->abort_ns);
-    if (ab) {
-        long long zero = 0;
-        atomic_compare_exchange_strong(ab, &zero, now);
-    }
+    zero = 0;
+    if (ab)
+        atomic_compare_exchange_strong(ab, &zero, fesla_now_ns());
     atomic_store(&w->tripped_device, atomic_load(&w->device));
     atomic_store(&w->tripped_ns, now);
     atomic_store(&w->untaken, 1);
@@ -72,6 +74,7 @@ int watchdog_start(struct watchdog *w, struct instrument *in, atomic_int *fault,
     atomic_init(&w->device, WATCH_EXECUTOR);
     atomic_init(&w->cut_id, 0);
     atomic_init(&w->abort_ns, NULL);
+    atomic_init(&w->abort_from_ns, NULL);
     atomic_init(&w->tripped_ns, 0);
     atomic_init(&w->tripped_device, 0);
     atomic_init(&w->untaken, 0);
@@ -97,8 +100,10 @@ void watchdog_stop(struct watchdog *w)
     w->started = 0;
 }
 
-void watchdog_arm(struct watchdog *w, uint32_t cut_id, atomic_llong *abort_ns)
+void watchdog_arm(struct watchdog *w, uint32_t cut_id, atomic_llong *abort_ns,
+                  atomic_llong *abort_from_ns)
 {
+    atomic_store(&w->abort_from_ns, abort_from_ns);
     atomic_store(&w->tripped_ns, 0);
     atomic_store(&w->cut_id, cut_id);
     atomic_store(&w->abort_ns, abort_ns);
@@ -110,6 +115,7 @@ void watchdog_disarm(struct watchdog *w)
 {
     atomic_store(&w->since_ns, 0);
     atomic_store(&w->abort_ns, NULL);
+    atomic_store(&w->abort_from_ns, NULL);
 }
 
 void watchdog_call(struct watchdog *w, int device)

@@ -30,7 +30,8 @@ struct watchdog {
     atomic_llong since_ns;          /* last sign of life; 0: not watching */
     atomic_int device;              /* the call in progress (enum watch_device) */
     atomic_uint cut_id;
-    atomic_llong *_Atomic abort_ns; /* the running job's: when the beam was stopped */
+    atomic_llong *_Atomic abort_ns; /* the running job's: when the beam was stopped, */
+    atomic_llong *_Atomic abort_from_ns; /* from and by */
     atomic_llong tripped_ns;        /* when the watchdog stopped the beam, 0 if it did not */
     atomic_int tripped_device;
     atomic_int untaken;             /* a trip the control thread has not reported yet */
@@ -41,7 +42,8 @@ int watchdog_start(struct watchdog *w, struct instrument *in, atomic_int *fault,
                    int rt_priority);
 void watchdog_stop(struct watchdog *w);
 /* Motion thread: watch from now (the cut's beam may come on), until disarm. */
-void watchdog_arm(struct watchdog *w, uint32_t cut_id, atomic_llong *abort_ns);
+void watchdog_arm(struct watchdog *w, uint32_t cut_id, atomic_llong *abort_ns,
+                  atomic_llong *abort_from_ns);
 void watchdog_disarm(struct watchdog *w);
 void watchdog_call(struct watchdog *w, int device);
 void watchdog_alive(struct watchdog *w);

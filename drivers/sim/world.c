@@ -295,14 +295,21 @@ static void *physics(void *arg)
     pthread_mutex_lock(&w->mu);
     while (!w->stop) {
         int64_t now = fesla_now_ns();
-        while (w->t0_ns + (w->tick + 1) * w->dt_ns <= now)
+        for (int k = 1; w->t0_ns + (w->tick + 1) * w->dt_ns <= now; k++) {
             tick(w);
-        pthread_cond_broadcast(&w->cv);
-        if (w->log_dirty) {
-            fflush(w->log);
-            w->log_dirty = false;
+            if (k % 20 == 0) { /* catching up: let a caller in every millisecond of ticks, so
+                                * that no device call waits for a whole late batch */
+                pthread_cond_broadcast(&w->cv);
+                pthread_mutex_unlock(&w->mu);
+                pthread_mutex_lock(&w->mu);
+            }
         }
+        pthread_cond_broadcast(&w->cv);
+        FILE *flush = w->log_dirty ? w->log : NULL; /* flushed outside the lock (stdio has its own) */
+        w->log_dirty = false;
         pthread_mutex_unlock(&w->mu);
+        if (flush)
+            fflush(flush);
         next += batch;
         if (next < now - 100 * batch) /* fell far behind (suspended): do not spin */
             next = now;

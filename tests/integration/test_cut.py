@@ -93,8 +93,10 @@ def test_abort_closes_the_beam_within_a_servo_period():
         last, stop = r["last_pulse_monotonic_ns"], r["abort_monotonic_ns"]
         assert last <= stop + (SERVO + GATE_DELAY) * 1e9, (last - stop) * 1e-9
         # the record stops the picker at the abort's timestamp, the picker itself a few
-        # microseconds later (when safe() reaches it): a pulse may fall in between
-        assert 100 < r["pulses"] < 8000 and 0 <= r["pulses_counted"] - r["pulses"] <= 1, r
+        # microseconds later (when safe() reaches it): a pulse may fall in between, more if
+        # the thread is preempted there, and then the record says how many
+        gap = r["pulses_counted"] - r["pulses"]
+        assert 100 < r["pulses"] < 8000 and gap >= 0 and r.get("pulses_difference", 0) == gap, r
         s = d.ok("status")
         assert s["shutter"] == "closed" and s["state"] == "idle" and s["fault"] is None, s
 
