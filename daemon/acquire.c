@@ -68,14 +68,30 @@ static void set_error(struct acquisition *q, const char *fmt, ...)
 
 /* ---- the camera thread ------------------------------------------------------------------------ */
 
+/* The stage at t from the trail. During a cut the trail is the recorder's trace, read every few
+ * milliseconds: a frame may end before the samples of its middle have been read, so wait for
+ * them (up to 250 ms) rather than call the position unknown. NaN only where there is a hole. */
+static void stage_at(const struct trail *tr, int64_t t, double out[3])
+{
+    for (int waited = 0; trail_at(tr, t, 25000000, out); waited++) {
+        if (waited >= 250 || !trail_behind(tr, t)) {
+            out[0] = out[1] = out[2] = NAN;
+            return;
+        }
+        sleep_us(1000);
+    }
+}
+
 static void *camera_main(void *arg)
 {
     struct acquisition *q = arg;
     struct fesla_camera *cam = q->in->camera;
     struct fesla_derr e = {0, ""};
     uint16_t *scratch = malloc(q->frame_px * sizeof *scratch);
-    int64_t t0 = fesla_now_ns(), last = -1;
-    int quiet_ms = 0, limit_ms = (int)fmax(2000, 10e3 * q->a.cam.interval_s);
+    int64_t t0 = fesla_now_ns(), last = -1, heard = t0;
+    /* a camera silent for two frame periods and a second more has stopped: measured on the
+     * clock, not by counting reads (a camera that hangs makes each read last longer) */
+    int64_t limit_ns = (int64_t)((2 * q->a.cam.interval_s + 1) * 1e9);
     if (!scratch || cam->ops->start(cam, q->a.frames, &e)) {
         set_error(q, "camera: %s", scratch ? device_message("camera", e.message) : "out of memory");
         free(scratch);
@@ -96,8 +112,10 @@ static void *camera_main(void *arg)
         struct fesla_frame f = {.pixels = s ? s->px : scratch, .capacity = q->frame_px};
         int rc = cam->ops->read_frame(cam, &f, 100, &e);
         if (rc == FESLA_E_TIMEOUT) {
-            if ((quiet_ms += 100) >= limit_ms) {
-                set_error(q, "camera: no frame for %d ms: %s", quiet_ms, device_message("camera", e.message));
+            int64_t quiet = fesla_now_ns() - heard;
+            if (quiet >= limit_ns) {
+                set_error(q, "camera: no frame for %.0f ms (2 x interval + 1 s): %s", quiet * 1e-6,
+                          device_message("camera", e.message));
                 break;
             }
             continue;
@@ -106,10 +124,9 @@ static void *camera_main(void *arg)
             set_error(q, "camera: %s", device_message("camera", e.message));
             break;
         }
-        quiet_ms = 0;
-        if (!isfinite(f.stage_um[0]) && /* a camera that does not know: the motion thread's trail */
-            trail_at(&q->in->trail, f.t_start_ns + (int64_t)(f.exposure_s * 0.5e9), 25000000, f.stage_um))
-            f.stage_um[0] = f.stage_um[1] = f.stage_um[2] = NAN;
+        heard = fesla_now_ns();
+        if (!isfinite(f.stage_um[0])) /* a camera that does not know: the motion thread's trail */
+            stage_at(&q->in->trail, f.t_start_ns + (int64_t)(f.exposure_s * 0.5e9), f.stage_um);
         if (last >= 0 && (int64_t)f.index > last + 1)
             atomic_fetch_add(&q->drops_device, (int64_t)f.index - last - 1);
         last = (int64_t)f.index;

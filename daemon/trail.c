@@ -24,6 +24,12 @@ void trail_depart(struct trail *tr, int64_t t_ns)
     }
 }
 
+int trail_behind(const struct trail *tr, int64_t t_ns)
+{
+    unsigned long long n = atomic_load_explicit(&tr->n, memory_order_acquire);
+    return n && !tr->e[(n - 1) % TRAIL_N].rest && tr->e[(n - 1) % TRAIL_N].t_ns < t_ns;
+}
+
 int trail_at(const struct trail *tr, int64_t t_ns, int64_t max_gap_ns, double out[3])
 {
     unsigned long long n = atomic_load_explicit(&tr->n, memory_order_acquire);

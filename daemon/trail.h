@@ -38,5 +38,8 @@ void trail_depart(struct trail *tr, int64_t t_ns);
  * motion; 0, or -1 (and out untouched) when the trail does not reach that far back, has a hole
  * there, or (moving) has nothing after it within max_gap_ns. */
 int trail_at(const struct trail *tr, int64_t t_ns, int64_t max_gap_ns, double out[3]);
+/* Any thread: the trail has not reached t_ns yet but will: its newest entry is motion, older
+ * than t_ns (a recorder read a little behind the camera). Worth waiting for. */
+int trail_behind(const struct trail *tr, int64_t t_ns);
 
 #endif
