@@ -101,6 +101,7 @@ static int gate_status(struct fesla_gate *g, struct fesla_gate_status *o, struct
     struct sim_world *w = gt->d.w;
     memset(o, 0, sizeof *o);
     pthread_mutex_lock(&w->mu);
+    world_catch_up(w); /* the counters as of now */
     o->rep_rate_hz = w->rep_hz;
     o->delay_s = w->gate.on_delay_s;
     o->enabled = gt->enabled;
@@ -121,6 +122,7 @@ static int gate_read_pulses(struct fesla_gate *g, struct fesla_pulse *buf, size_
         return rc;
     struct sim_world *w = gt->d.w;
     pthread_mutex_lock(&w->mu);
+    world_catch_up(w);
     size_t k = w->plog_count < max ? w->plog_count : max;
     for (size_t i = 0; i < k; i++)
         buf[i] = w->plog[(w->plog_head + i) % w->plog_cap];

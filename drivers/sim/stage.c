@@ -294,6 +294,7 @@ static int stage_read_trace(struct fesla_stage *s, size_t first, struct fesla_tr
         return rc;
     struct sim_world *w = st->d.w;
     pthread_mutex_lock(&w->mu);
+    world_catch_up(w); /* the recorder as of now */
     if (first < w->ntrace) {
         size_t k = w->ntrace - first < max ? w->ntrace - first : max;
         memcpy(buf, w->trace + first, k * sizeof *buf);

@@ -20,6 +20,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sched.h>
 #include <time.h>
 
 static pthread_mutex_t registry_mu = PTHREAD_MUTEX_INITIALIZER;
@@ -287,6 +288,13 @@ static void tick(struct sim_world *w)
     w->tick++;
 }
 
+void world_catch_up(struct sim_world *w)
+{
+    int64_t now = fesla_now_ns();
+    while (w->t0_ns + (w->tick + 1) * w->dt_ns <= now)
+        tick(w);
+}
+
 static void *physics(void *arg)
 {
     struct sim_world *w = arg;
@@ -390,6 +398,10 @@ struct sim_world *world_acquire(const char *name, struct fesla_derr *err)
         fesla_fail(err, FESLA_E_INTERNAL, "sim: cannot start the physics thread");
         return NULL;
     }
+    /* the physics is the hardware: above the daemon's real-time threads when permitted, so
+     * that a loaded machine delays no pulse, trace sample or counter (else normal scheduling) */
+    struct sched_param sp = {.sched_priority = 45};
+    pthread_setschedparam(w->thread, SCHED_FIFO, &sp);
     w->next = registry;
     registry = w;
     pthread_mutex_unlock(&registry_mu);

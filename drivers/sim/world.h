@@ -130,6 +130,9 @@ void switch_push(struct sim_switch *s, int64_t t_ns, int on);
 /* A command's timestamp: when it was called (read before taking w->mu, which the physics may
  * hold for a whole batch), but never before what the physics already computed. */
 int64_t world_stamp(struct sim_world *w, int64_t called_ns);
+/* Compute the ticks up to now that the physics thread has not yet (it may be descheduled): a
+ * device reports its state as of the call, as hardware does. Caller holds w->mu. */
+void world_catch_up(struct sim_world *w);
 /* True stage position at time t (from the history ring), caller holds w->mu. */
 void world_position_at(const struct sim_world *w, int64_t t_ns, double out[3]);
 double sim_gauss(uint64_t *s);
