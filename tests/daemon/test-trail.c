@@ -107,6 +107,23 @@ static void *writer(void *arg)
     return NULL;
 }
 
+/* Behind: the newest entry is motion older than the time asked for (the recorder will get
+ * there); never at rest, nor once the trail has passed the time. */
+static void test_behind(void **x)
+{
+    (void)x;
+    atomic_store(&T.n, 0);
+    assert_false(trail_behind(&T, 1000));
+    for (int64_t t = 0; t <= 10000000; t += 1000000)
+        add(t);
+    assert_true(trail_behind(&T, 40000000));
+    assert_false(trail_behind(&T, 10000000));
+    assert_false(trail_behind(&T, 5000000));
+    double p[3] = {1, 2, 3};
+    trail_add(&T, 20000000, p, 1); /* at rest: nothing more will come to wait for */
+    assert_false(trail_behind(&T, 40000000));
+}
+
 static void test_writer_races_reader(void **x)
 {
     (void)x;
@@ -143,6 +160,7 @@ int main(void)
         cmocka_unit_test(test_lookups_and_edges),
         cmocka_unit_test(test_wrap),
         cmocka_unit_test(test_rest_until_departure),
+        cmocka_unit_test(test_behind),
         cmocka_unit_test(test_writer_races_reader),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
