@@ -156,6 +156,9 @@ def drive(t, d):
     else:
         d.ok("arm", seconds=30)
     r = d.call("cut", pattern=cyl, anchor=ANCHOR, wait=False)
+    if not r["ok"] and k == "expiry" and r["error"]["code"] == "not_armed":
+        t.notes.append("refused: the arming would have ended during the cut")  # as it must be
+        return None, None
     if not r["ok"]:
         t.fail("cut refused: %s" % r["error"])
         return None, None
@@ -274,7 +277,7 @@ def judge_record(t, p, res):
                    (res["pulses"], counted))
         if res["status"] not in allowed_status(k) and not k.startswith("camera"):
             t.fail("status %s (%s), expected %s" % (res["status"], res.get("reason"), allowed_status(k)))
-    if not t.path or k == "stuck_open":
+    if not t.path or k == "stuck_open" or (k == "expiry" and not res):
         return
     if k == "sigkill":
         subprocess.run(["h5clear", "-s", t.path], capture_output=True)
