@@ -124,6 +124,20 @@ static int watched_end(struct run *r, int rc)
     return rc;
 }
 
+static const char *const why_aborted[] = {"", "aborted by a client", "disarmed", "arming expired",
+                                          "a fault", "the daemon is stopping"};
+
+/* An abort came (the control thread sets the reason before it closes the beam): a device that
+ * looks wrong now may only have been made safe, so the abort is the cause. 1 when there was. */
+static int aborted(struct run *r)
+{
+    int ab = atomic_load(&r->j->abort);
+    if (!ab || r->tripped)
+        return r->tripped;
+    trip(r, CUT_ABORTED, 0, "%s", why_aborted[ab >= 0 && ab <= ABORT_EXIT ? ab : 0]);
+    return 1;
+}
+
 /* ---- watching the wave ------------------------------------------------------------------------ */
 
 /* The stage against the plan, and the dwell rule, for recorder sample i; 1 when tripped. */
@@ -431,6 +445,8 @@ static int check_shutter(struct run *r, int64_t now)
     int opened = now - r->t_open > (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9);
     if (!rc && !r->line && opened && ss.state != FESLA_SHUTTER_OPEN)
         rc = fesla_fail(&e, FESLA_E_STATE, "did not open");
+    if (rc && aborted(r))
+        return 1;
     if (rc) {
         trip(r, CUT_FAILED, rc, "shutter: %s", bare("shutter", e.message));
         return 1;
@@ -479,8 +495,6 @@ static void progress(struct run *r, int64_t now)
 
 static void phase_watch(struct run *r)
 {
-    static const char *why[] = {"", "aborted by a client", "disarmed", "arming expired",
-                                "a fault", "the daemon is stopping"};
     struct job *j = r->j;
     for (;;) {
         struct fesla_derr e = {0, ""};
@@ -488,11 +502,8 @@ static void phase_watch(struct run *r)
         int64_t now = fesla_now_ns();
         if (silent(r, rc != FESLA_E_TIMEOUT ? rc : 0, &e))
             return;
-        int ab = atomic_load(&j->abort);
-        if (ab) {
-            trip(r, CUT_ABORTED, 0, "%s", why[ab]);
+        if (aborted(r))
             return;
-        }
         long long until = atomic_load(&r->c->m->armed_until_ns);
         if (rc != FESLA_OK && until < now) {
             trip(r, CUT_ABORTED, 0, "%s", until ? "arming expired during the cut" : "disarmed");

@@ -73,8 +73,12 @@ void supervisor_publish_state(struct daemon *d, const char *reason)
 void supervisor_abort(struct daemon *d, int reason)
 {
     long long zero = 0;
-    if (d->job) /* for the record: from here until abort_ns the picker is made safe */
+    if (d->job) { /* for the record: from here until abort_ns the picker is made safe */
         atomic_compare_exchange_strong(&d->job->abort_from_ns, &zero, fesla_now_ns());
+        /* the reason before the beam: an executor that finds the shutter closed must know why,
+         * or it blames the shutter */
+        atomic_store(&d->job->abort, reason);
+    }
     /* the light first, from this thread, without waiting for the motion thread */
     instrument_beam_safe(&d->in);
     zero = 0;

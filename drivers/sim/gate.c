@@ -48,9 +48,13 @@ static void gate_safe(struct fesla_gate *g)
     struct sim_gate *gt = GT(g);
     struct sim_world *w = gt->d.w;
     int64_t called = fesla_now_ns();
-    if (!sim_safe_reaches(&gt->d))
-        return; /* a lost picker keeps following the line: the stage and the shutter must act */
+    int reaches = !sim_unreachable(&gt->d);
     pthread_mutex_lock(&w->mu);
+    sim_log_safe(&gt->d, world_stamp(w, called), reaches);
+    if (!reaches) { /* a lost picker keeps following the line: the stage and the shutter must act */
+        pthread_mutex_unlock(&w->mu);
+        return;
+    }
     w->gate_external = false; /* the line no longer reaches the picker */
     switch_push(&w->gate, world_stamp(w, called), 0);
     gt->enabled = 0;

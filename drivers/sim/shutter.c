@@ -55,9 +55,13 @@ static void shutter_safe(struct fesla_shutter *s)
     struct sim_shutter *sh = SH(s);
     struct sim_world *w = sh->d.w;
     int64_t called = fesla_now_ns();
-    if (!sim_safe_reaches(&sh->d))
-        return; /* a lost shutter stays as it is (until its own lease runs out) */
+    int reaches = !sim_unreachable(&sh->d);
     pthread_mutex_lock(&w->mu);
+    sim_log_safe(&sh->d, world_stamp(w, called), reaches);
+    if (!reaches) { /* a lost shutter stays as it is (until its own lease runs out) */
+        pthread_mutex_unlock(&w->mu);
+        return;
+    }
     w->shutter_external = false;
     if (switch_on_at(&w->shutter, INT64_MAX) || sh->commanded)
         switch_push(&w->shutter, world_stamp(w, called), 0);

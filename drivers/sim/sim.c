@@ -56,14 +56,9 @@ int sim_unreachable(struct sim_dev *d)
     return fault_now(d, &onset) != 0;
 }
 
-int sim_safe_reaches(struct sim_dev *d)
+void sim_log_safe(struct sim_dev *d, int64_t t, int reaches)
 {
-    int reaches = !sim_unreachable(d);
-    int64_t t = fesla_now_ns();
-    pthread_mutex_lock(&d->w->mu);
     world_log(d->w, "S %s %lld %d\n", d->name, (long long)t, reaches);
-    pthread_mutex_unlock(&d->w->mu);
-    return reaches;
 }
 
 int sim_check(struct sim_dev *d, struct fesla_derr *err)

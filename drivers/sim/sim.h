@@ -46,8 +46,10 @@ int sim_check(struct sim_dev *d, struct fesla_derr *err);
 /* The device is lost or silent now: its safe() no longer reaches it (the other barriers must
  * close the beam), and what it says is not heard. */
 int sim_unreachable(struct sim_dev *d);
-/* safe() called on a device: logged (with whether it reached the device); 1 if it did. */
-int sim_safe_reaches(struct sim_dev *d);
+/* safe() called on a device: logged at the moment it takes effect (t, the command's stamp),
+ * with whether it reached the device. Caller holds d->w->mu; reaches from sim_unreachable(),
+ * asked before taking it. */
+void sim_log_safe(struct sim_dev *d, int64_t t, int reaches);
 int sim_dev_init(struct sim_dev *d, const char *name, const struct sim_common_opts *c,
                  struct fesla_derr *err);
 void sim_dev_fini(struct sim_dev *d);

@@ -89,10 +89,11 @@ static void stage_safe(struct fesla_stage *s)
 {
     struct sim_world *w = ST(s)->d.w;
     int64_t called = fesla_now_ns();
-    if (!sim_safe_reaches(&ST(s)->d))
-        return; /* a lost controller runs its wave (and drives its lines) to the end */
+    int reaches = !sim_unreachable(&ST(s)->d);
     pthread_mutex_lock(&w->mu);
-    stop_here(w, WAVE_ABORTED, called);
+    sim_log_safe(&ST(s)->d, world_stamp(w, called), reaches);
+    if (reaches) /* else a lost controller runs its wave (and drives its lines) to the end */
+        stop_here(w, WAVE_ABORTED, called);
     pthread_mutex_unlock(&w->mu);
 }
 
