@@ -567,7 +567,8 @@ static void launch(struct daemon *d, struct pending *p, struct prepared *P, json
     j->received_ns = r->received_ns;
     j->follow_tol_um = d->cfg.safety.following_tolerance_um;
     j->start_at_ns = start_at, j->start_by_ns = start_by;
-    j->min_coverage = CUT_MIN_COVERAGE;
+    /* a partial plan (allow_partial) promised less: its outcome says so, not the cut's status */
+    j->min_coverage = strcmp(P->outcome, "partial") ? CUT_MIN_COVERAGE : 0;
     p->kind = PENDING_JOB;
     json_decref(p->extra);
     p->extra = facts;
