@@ -189,7 +189,7 @@ static int tracker_start(struct daemon *d, void **st, char *err, size_t n)
     }
     daemon_watch(d, s->sock, -1, on_tracker, s);
     session_set_tap(d, tracker_tap(s->t));
-    s->jobs = (struct job_listener){s, job_submitted, job_started, job_finished};
+    s->jobs = (struct job_listener){s, job_submitted, job_started, job_finished, NULL};
     jobs_listen(d, &s->jobs);
     *st = s;
     return 0;
