@@ -78,6 +78,8 @@ struct acq_msg {
     struct store_cut cut;
     char *pattern, *reason, *model_check;
     double (*trace)[6];
+    float (*outline)[2];     /* cut: store_cut.outline */
+    size_t noutline;
     int now;                 /* a running cut's row: filed and flushed at once, updated later */
     /* event */
     int64_t t_ns;

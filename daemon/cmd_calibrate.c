@@ -204,6 +204,7 @@ static struct calibrate_job *new_job(struct daemon *d, const struct request *r, 
     cj->job.complete = calibrate_done;
     atomic_init(&cj->job.abort, ABORT_NONE);
     atomic_init(&cj->job.abort_ns, 0);
+    atomic_init(&cj->job.abort_from_ns, 0);
     cj->job.received_ns = r->received_ns;
     return cj;
 }
@@ -312,6 +313,7 @@ static int film_job(struct daemon *d, struct focus_run *f)
     cj->job.complete = focus_done;
     atomic_init(&cj->job.abort, ABORT_NONE);
     atomic_init(&cj->job.abort_ns, 0);
+    atomic_init(&cj->job.abort_from_ns, 0);
     cj->job.received_ns = fesla_now_ns();
     cj->job.token = f->token;
     jobs_submit(d, &cj->job);

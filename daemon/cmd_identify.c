@@ -310,6 +310,7 @@ static struct identify_job *new_job(struct daemon *d, const struct request *r,
     ij->job.complete = identify_done;
     atomic_init(&ij->job.abort, ABORT_NONE);
     atomic_init(&ij->job.abort_ns, 0);
+    atomic_init(&ij->job.abort_from_ns, 0);
     ij->job.received_ns = r->received_ns;
     return ij;
 }

@@ -608,6 +608,9 @@ static void file_cut(struct session *ss, const struct job *j)
         c->reason = NULL;
     model_check_record(&j->check, &c->cut.model_rms_um, &c->cut.model_max_um, &c->cut.model_drift,
                        &c->model_check);
+    if (c->trace) /* for the OME-TIFF's regions of interest */
+        c->noutline = cut_outline(&j->prep->cal, j->prep->from, (const double(*)[6])c->trace,
+                                  c->cut.ntrace, 1500, &c->outline);
     to_writer(ss, c);
 }
 

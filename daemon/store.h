@@ -51,6 +51,10 @@ struct store_cut {
     double model_rms_um, model_max_um;
     int model_drift;
     const char *model_check_json;
+    /* where the delivered pulses appear in the image (outline.h): full-sensor pixels, seen
+     * from the imaging position; a NaN point between beam-on runs */
+    const float (*outline)[2];
+    size_t noutline;
     /* A running cut is filed when it starts, with its trace as it comes (running = 1: these
      * rows are new), then once more when it ends (running = 0: the whole trace, of which the
      * first trace_from rows were filed while it ran). A store that can update a row in place

@@ -372,6 +372,7 @@ static int tiff_cut(struct store *s, const struct store_cut *c, char *err, size_
         return -1;
     if (c->running)
         return 0; /* a line cannot be updated: the sidecar gets the cut, whole, when it ends */
+    keep_roi(s, c);
     char line[1024];
     snprintf(line, sizeof line,
              "{\"type\": \"cut\", \"id\": %u, \"t_start_ns\": %lld, \"t_end_ns\": %lld, "

@@ -72,29 +72,24 @@ void supervisor_publish_state(struct daemon *d, const char *reason)
 
 void supervisor_abort(struct daemon *d, int reason)
 {
+    /* Two barriers: the motion thread (real-time, polling every few ms) trips on the flag, and
+     * this thread stops the light itself without waiting for it. The flag goes first, so a
+     * control thread held up here (a loaded machine, a page fault) still has the motion thread
+     * close the beam, and an executor that finds the shutter closed knows why instead of
+     * blaming the shutter. */
     long long zero = 0;
-    if (d->job) { /* for the record: from here until abort_ns the picker is made safe */
-        atomic_compare_exchange_strong(&d->job->abort_from_ns, &zero, fesla_now_ns());
-        /* the reason before the beam: an executor that finds the shutter closed must know why,
-         * or it blames the shutter */
-        atomic_store(&d->job->abort, reason);
-    }
-    /* the light first, from this thread, without waiting for the motion thread */
-    instrument_beam_safe(&d->in);
-    zero = 0;
-    if (d->job)
-        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, fesla_now_ns());
-    if (d->job) {
-        atomic_store(&d->job->abort, reason);
-    /* for the record: the picker passes nothing after its safe() is called, so the moment
-     * just before the call ends the beam (the motion thread, if it tripped first, keeps its) */
     int64_t t0 = fesla_now_ns();
     if (d->job) {
-        long long zero = 0;
-        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, t0);
+        atomic_store(&d->job->abort, reason);
+        /* for the record: the picker passes nothing after its safe() is called, so the moment
+         * just before the call ends the beam (the motion thread, if it tripped first, keeps its) */
+        atomic_compare_exchange_strong(&d->job->abort_from_ns, &zero, t0);
     }
     instrument_beam_safe(&d->in);
     int64_t t1 = fesla_now_ns();
+    zero = 0;
+    if (d->job)
+        atomic_compare_exchange_strong(&d->job->abort_ns, &zero, t1);
     if (d->job && d->job->kind != JOB_CLEAR_FAULT) /* a cut, a move, an identification's wave */
         d->in.stage->ops->safe(d->in.stage);
     if (t1 - t0 > 5000000)
