@@ -244,8 +244,9 @@ static void file_cut(struct writer *w, struct acq_msg *m)
     if (!atomic_load(&q->failed) && q->a.ops->cut(q->st, &m->cut, err, sizeof err))
         set_error(q, "%s", err);
     /* tell the control thread which frames it spans (for clients' lists); skipped, never
-     * waited for, when the control thread is busy: the file has it anyway */
-    struct acq_msg *back = calloc(1, sizeof *back);
+     * waited for, when the control thread is busy: the file has it anyway. A running cut's
+     * row is not yet the cut's: its frames are told when it is filed for good. */
+    struct acq_msg *back = m->cut.running ? NULL : calloc(1, sizeof *back);
     if (back) {
         *back = (struct acq_msg){.type = ACQ_CUT_FILED, .id = m->cut.id, .t0_ns = first, .t1_ns = last};
         if (zmq_send(w->sock, &back, sizeof back, ZMQ_DONTWAIT) != (int)sizeof back)

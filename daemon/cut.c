@@ -116,8 +116,10 @@ static int silent(struct run *r, int rc, const struct fesla_derr *e)
     return 1;
 }
 
-/* A device call the watchdog times. */
+/* A device call the watchdog times; _UNTIL: one that may wait inside until a given moment. */
 #define WATCHED(r, dev, call) (watchdog_call(&(r)->c->m->wd, (dev)), watched_end((r), (call)))
+#define WATCHED_UNTIL(r, dev, at, call)                                                            \
+    (watchdog_call_until(&(r)->c->m->wd, (dev), (at)), watched_end((r), (call)))
 static int watched_end(struct run *r, int rc)
 {
     watchdog_alive(&r->c->m->wd);
@@ -371,13 +373,18 @@ static int phase_start(struct run *r)
         trip(r, CUT_ABORTED, 0, "aborted before it started");
         return -1;
     }
-    trail_depart(&r->in->trail, fesla_now_ns()); /* from now on the stage may move */
-    int rc = WATCHED(r, WATCH_STAGE, r->in->stage->ops->start(r->in->stage, start_at, &t0, &e));
-    if (silent(r, rc, &e))
-        return -1;
+    int64_t asked = fesla_now_ns();
+    trail_depart(&r->in->trail, asked); /* from now on the stage may move */
+    /* a driver may sleep inside start() until start_at (pi-gcs does) */
+    int rc = WATCHED_UNTIL(r, WATCH_STAGE, start_at,
+                           r->in->stage->ops->start(r->in->stage, start_at, &t0, &e));
     if (rc) {
-        trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", bare("stage", e.message));
-        return -1;
+        /* A start that failed or hung may still have set the wave going (the controller took
+         * WGO, its answer was lost) with the picker enabled: the cut is filed from the moment
+         * it was asked, with whatever its recorder and picker say. */
+        t0 = asked > start_at ? asked : start_at;
+        if (!silent(r, rc, &e))
+            trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", bare("stage", e.message));
     }
     r->t_start = t0;
     r->j->t_start_ns = t0;
@@ -387,7 +394,7 @@ static int phase_start(struct run *r)
     r->c->tracing = 1;
     struct motion_msg started = {.type = MSG_CUT_STARTED, .job = r->j};
     motion_send(r->c, &started, 1);
-    return 0;
+    return rc ? -1 : 0;
 }
 
 /* The stage between two recorder reads: answering, no fault latched. 1 when tripped. */
@@ -664,10 +671,13 @@ void run_cut(struct motion_ctx *c, struct job *j)
         return;
     }
     if (phase_settle(&r) == 0 && phase_load(&r) == 0 && phase_arm_record(&r) == 0 &&
-        phase_wait(&r) == 0 && phase_open_beam(&r) == 0 && phase_start(&r) == 0) {
-        phase_watch(&r);
-        phase_close_beam(&r);
-        phase_collect(&r);
+        phase_wait(&r) == 0 && phase_open_beam(&r) == 0) {
+        if (phase_start(&r) == 0)
+            phase_watch(&r);
+        if (r.t_start) { /* a start that failed too: it is filed, its beam confirmed shut */
+            phase_close_beam(&r);
+            phase_collect(&r);
+        }
     }
     watchdog_disarm(&c->m->wd);
     c->running = NULL;

@@ -197,8 +197,8 @@ static int retest_shutter(struct instrument *in, struct fesla_derr *e)
 }
 
 /* fault.clear: every device answers, the stage's latch clears, the picker is disconnected,
- * and the shutter is moved and read back, so that a cause that is still there keeps the
- * fault. */
+ * and the shutter is moved and read back (the picker's count unchanged meanwhile), so that a
+ * cause that is still there keeps the fault. */
 static void run_clear(struct motion_ctx *c, struct job *j)
 {
     struct instrument *in = c->m->in;
@@ -222,6 +222,12 @@ static void run_clear(struct motion_ctx *c, struct job *j)
         rc = fesla_fail(&e, FESLA_E_STATE, "shutter: still not closed");
     if (!rc)
         rc = retest_shutter(in, &e);
+    /* the blade was open for the test with only the picker (disabled) and the stopped stage's
+     * line holding the beam: a picker that let anything through then is the cause itself */
+    struct fesla_gate_status g1;
+    if (!rc && !(rc = in->gate->ops->status(in->gate, &g1, &e)) && g1.passed != gs.passed)
+        rc = fesla_fail(&e, FESLA_E_STATE, "gate: passed %llu pulses while disabled, during the "
+                        "shutter's re-test", (unsigned long long)(g1.passed - gs.passed));
     if (rc) {
         instrument_beam_safe(in);
         job_error(j, "fault", "the cause is still there: %s", e.message);

@@ -25,15 +25,18 @@ const char *watchdog_device_name(int device)
     return device >= 0 && device <= WATCH_GATE ? n[device] : "executor";
 }
 
-/* The beam by every path: the picker, the shutter, and the stage stop (its lines low). */
+/* The beam by every path: the picker, the stage stop (its lines low), then the shutter. The
+ * shutter comes last: its safe() never waits for a hung call (drivers/portlock.h), but its
+ * link is the slowest, and the two fast barriers must not queue behind it. */
 static void trip(struct watchdog *w, int64_t now)
 {
     long long zero = 0;
     atomic_llong *ab = atomic_load(&w->abort_ns), *from = atomic_load(&w->abort_from_ns);
     if (from) /* from here until abort_ns every path is closed */
         atomic_compare_exchange_strong(from, &zero, now);
-    instrument_beam_safe(w->in);
+    w->in->gate->ops->safe(w->in->gate);
     w->in->stage->ops->safe(w->in->stage);
+    w->in->shutter->ops->safe(w->in->shutter);
     atomic_store(w->fault, 1);
     zero = 0;
     if (ab)
@@ -118,12 +121,15 @@ void watchdog_disarm(struct watchdog *w)
     atomic_store(&w->abort_from_ns, NULL);
 }
 
-void watchdog_call(struct watchdog *w, int device)
+void watchdog_call(struct watchdog *w, int device) { watchdog_call_until(w, device, 0); }
+
+void watchdog_call_until(struct watchdog *w, int device, int64_t returns_at_ns)
 {
     if (!atomic_load(&w->since_ns))
         return;
+    int64_t now = fesla_now_ns();
     atomic_store(&w->device, device);
-    atomic_store(&w->since_ns, fesla_now_ns());
+    atomic_store(&w->since_ns, returns_at_ns > now ? returns_at_ns : now);
 }
 
 void watchdog_alive(struct watchdog *w)

@@ -46,6 +46,9 @@ void watchdog_arm(struct watchdog *w, uint32_t cut_id, atomic_llong *abort_ns,
                   atomic_llong *abort_from_ns);
 void watchdog_disarm(struct watchdog *w);
 void watchdog_call(struct watchdog *w, int device);
+/* A call that may rightly wait inside until returns_at_ns (a stage's start at its instant):
+ * the timeout counts from then. */
+void watchdog_call_until(struct watchdog *w, int device, int64_t returns_at_ns);
 void watchdog_alive(struct watchdog *w);
 /* Motion thread: when it tripped (0: it did not) and the device it was waiting for. */
 int64_t watchdog_tripped(struct watchdog *w, int *device);

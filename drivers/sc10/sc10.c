@@ -16,6 +16,7 @@
  * lease runs out.
  */
 #include "deadman.h"
+#include "portlock.h"
 #include "fesla-driver-util.h"
 #include "serial.h"
 
@@ -63,7 +64,7 @@ struct sc10 {
     int64_t lease_ns;   /* the lease of the last open (renew extends by it) */
     int64_t default_lease_ns;
     struct deadman dm;
-    pthread_mutex_t mu; /* the port and the state below */
+    struct portlock pl; /* the port and the state below */
     int enabled;        /* as last confirmed by ens? */
     int64_t changed_ns; /* when it was last enabled or disabled */
     int lost;           /* a failure that ended the link, FESLA_OK if none */
@@ -190,7 +191,7 @@ static int set_enabled(struct sc10 *c, int on, struct fesla_derr *e)
 static void sc10_expire(void *arg)
 {
     struct sc10 *c = arg;
-    pthread_mutex_lock(&c->mu);
+    portlock_lock(&c->pl);
     int64_t end = deadman_end(&c->dm);
     if (!(end && end > fesla_now_ns())) { /* not renewed meanwhile */
         struct fesla_derr e;
@@ -199,21 +200,27 @@ static void sc10_expire(void *arg)
         else
             say(c, FESLA_LOG_WARN, "lease expired: disabled");
     }
-    pthread_mutex_unlock(&c->mu);
+    portlock_unlock(&c->pl);
 }
 
-static void sc10_safe(struct fesla_shutter *s)
+/* safe()'s close, on whichever thread holds the port (portlock.h). */
+static void close_locked(void *arg)
 {
-    struct sc10 *c = SC(s);
-    deadman_disarm(&c->dm);
-    pthread_mutex_lock(&c->mu);
+    struct sc10 *c = arg;
     struct fesla_derr e;
     int rc = set_enabled(c, 0, &e);
     if (rc == FESLA_E_TIMEOUT || rc == FESLA_E_PROTOCOL) /* one more try on a clean line */
         rc = set_enabled(c, 0, &e);
     if (rc)
         say(c, FESLA_LOG_ERROR, e.message);
-    pthread_mutex_unlock(&c->mu);
+}
+
+/* Never waits for a call in progress: that call's thread closes it on its way out. */
+static void sc10_safe(struct fesla_shutter *s)
+{
+    struct sc10 *c = SC(s);
+    deadman_disarm(&c->dm);
+    portlock_safe(&c->pl);
 }
 
 static void sc10_destroy(struct fesla_shutter *s)
@@ -222,7 +229,7 @@ static void sc10_destroy(struct fesla_shutter *s)
     sc10_safe(s);
     deadman_stop(&c->dm);
     close(c->fd);
-    pthread_mutex_destroy(&c->mu);
+    portlock_destroy(&c->pl);
     free(c);
 }
 
@@ -232,7 +239,7 @@ static int sc10_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr *e
     if (lease_ms < 0)
         return fesla_fail(e, FESLA_E_INVALID, "%s: open: lease_ms must be >= 0 (got %d)", c->name, lease_ms);
     int64_t lease = lease_ms ? (int64_t)lease_ms * 1000000 : c->default_lease_ns;
-    pthread_mutex_lock(&c->mu);
+    portlock_lock(&c->pl);
     c->lease_ns = lease;
     int il = 0;
     int rc = flag(c, "interlock?", &il, e);
@@ -249,20 +256,20 @@ static int sc10_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr *e
             set_enabled(c, 0, &e2);
         }
     }
-    pthread_mutex_unlock(&c->mu);
+    portlock_unlock(&c->pl);
     return rc;
 }
 
 static int sc10_renew(struct fesla_shutter *s, struct fesla_derr *e)
 {
     struct sc10 *c = SC(s);
-    pthread_mutex_lock(&c->mu);
+    portlock_lock(&c->pl);
     int rc = c->lost ? fesla_fail(e, c->lost, "%s", c->lost_msg) : FESLA_OK;
     if (!rc && !c->enabled)
         rc = fesla_fail(e, FESLA_E_STATE, "%s: renew: the shutter is not open (lease expired?)", c->name);
     else if (!rc && deadman_end(&c->dm))
         deadman_arm(&c->dm, c->lease_ns);
-    pthread_mutex_unlock(&c->mu);
+    portlock_unlock(&c->pl);
     return rc;
 }
 
@@ -270,9 +277,9 @@ static int sc10_close(struct fesla_shutter *s, struct fesla_derr *e)
 {
     struct sc10 *c = SC(s);
     deadman_disarm(&c->dm);
-    pthread_mutex_lock(&c->mu);
+    portlock_lock(&c->pl);
     int rc = set_enabled(c, 0, e);
-    pthread_mutex_unlock(&c->mu);
+    portlock_unlock(&c->pl);
     return rc;
 }
 
@@ -309,7 +316,7 @@ static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, 
     o->external = c->o.external;
     o->open_delay_s = c->o.open_delay_s;
     o->close_delay_s = c->o.close_delay_s;
-    pthread_mutex_lock(&c->mu);
+    portlock_lock(&c->pl);
     try_reconnect(c);
     int closed = 1;
     int rc = flag(c, "closed?", &closed, e); /* the blade's sensor; the enable is ours */
@@ -324,7 +331,7 @@ static int sc10_status(struct fesla_shutter *s, struct fesla_shutter_status *o, 
     /* an enabled blade that stays shut past its open time reads CLOSED: the daemon's check
      * after the open delay catches it as "did not open" */
     o->lease_end_ns = c->enabled ? deadman_end(&c->dm) : 0;
-    pthread_mutex_unlock(&c->mu);
+    portlock_unlock(&c->pl);
     return rc;
 }
 
@@ -387,14 +394,14 @@ static int sc10_create(const struct fesla_host *host, const char *name, const st
         free(c);
         return e->code;
     }
-    pthread_mutex_init(&c->mu, NULL);
-    pthread_mutex_lock(&c->mu);
+    portlock_init(&c->pl, close_locked, c);
+    portlock_lock(&c->pl);
     rc = sc10_start(c, e);
-    pthread_mutex_unlock(&c->mu);
+    portlock_unlock(&c->pl);
     if (!rc && deadman_start(&c->dm, sc10_expire, c))
         rc = fesla_fail(e, FESLA_E_NOMEM, "%s: cannot start the dead-man thread", name);
     if (rc) {
-        pthread_mutex_destroy(&c->mu);
+        portlock_destroy(&c->pl);
         close(c->fd);
         free(c);
         return rc;

@@ -15,6 +15,7 @@
  * the daemon's own threads are doing.
  */
 #include "deadman.h"
+#include "portlock.h"
 #include "fesla-driver-util.h"
 #include "serial.h"
 
@@ -73,7 +74,7 @@ struct ub {
     int64_t lease_ns;     /* the lease of the last open (renew extends by it) */
     int64_t default_lease_ns;
     struct deadman dm;
-    pthread_mutex_t mu;   /* the port and the state below */
+    struct portlock pl;   /* the port and the state below */
     int commanded;        /* last command sent: open */
     int64_t changed_ns;   /* when that byte had left (CLOCK_MONOTONIC) */
     int lost;             /* FESLA_OK or the port's failure */
@@ -145,7 +146,7 @@ static void try_reconnect(struct ub *u)
 static void ub_expire(void *arg)
 {
     struct ub *u = arg;
-    pthread_mutex_lock(&u->mu);
+    portlock_lock(&u->pl);
     int64_t end = deadman_end(&u->dm);
     if (u->commanded && !(end && end > fesla_now_ns())) { /* not renewed meanwhile */
         struct fesla_derr e;
@@ -154,19 +155,25 @@ static void ub_expire(void *arg)
         else
             say(u, FESLA_LOG_WARN, "lease expired: closed");
     }
-    pthread_mutex_unlock(&u->mu);
+    portlock_unlock(&u->pl);
 }
 
+/* safe()'s close, on whichever thread holds the port (portlock.h). Always sent, even when
+ * the last command was a close: closing twice costs nothing. */
+static void close_locked(void *arg)
+{
+    struct ub *u = arg;
+    struct fesla_derr e;
+    if (send_byte(u, u->close_byte, 0, &e))
+        say(u, FESLA_LOG_ERROR, e.message);
+}
+
+/* Never waits for a call in progress: that call's thread closes it on its way out. */
 static void ub_safe(struct fesla_shutter *s)
 {
     struct ub *u = UB(s);
     deadman_disarm(&u->dm);
-    pthread_mutex_lock(&u->mu);
-    struct fesla_derr e;
-    /* always sent, even when the last command was a close: closing twice costs nothing */
-    if (send_byte(u, u->close_byte, 0, &e))
-        say(u, FESLA_LOG_ERROR, e.message);
-    pthread_mutex_unlock(&u->mu);
+    portlock_safe(&u->pl);
 }
 
 static void ub_destroy(struct fesla_shutter *s)
@@ -175,7 +182,7 @@ static void ub_destroy(struct fesla_shutter *s)
     ub_safe(s);
     deadman_stop(&u->dm);
     close(u->fd);
-    pthread_mutex_destroy(&u->mu);
+    portlock_destroy(&u->pl);
     free(u);
 }
 
@@ -186,7 +193,7 @@ static int ub_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr *e)
         return fesla_fail(e, FESLA_E_INVALID, "%s: open: lease_ms must be >= 0 (got %d)", u->name,
                           lease_ms);
     int64_t lease = lease_ms ? (int64_t)lease_ms * 1000000 : u->default_lease_ns;
-    pthread_mutex_lock(&u->mu);
+    portlock_lock(&u->pl);
     u->lease_ns = lease;
     int rc = port_check(u, e);
     if (!rc) {
@@ -196,20 +203,20 @@ static int ub_open(struct fesla_shutter *s, int lease_ms, struct fesla_derr *e)
         if (rc || !lease)
             deadman_disarm(&u->dm);
     }
-    pthread_mutex_unlock(&u->mu);
+    portlock_unlock(&u->pl);
     return rc;
 }
 
 static int ub_renew(struct fesla_shutter *s, struct fesla_derr *e)
 {
     struct ub *u = UB(s);
-    pthread_mutex_lock(&u->mu);
+    portlock_lock(&u->pl);
     int rc = port_check(u, e);
     if (!rc && !u->commanded)
         rc = fesla_fail(e, FESLA_E_STATE, "%s: renew: the shutter is not open (lease expired?)", u->name);
     else if (!rc && deadman_end(&u->dm))
         deadman_arm(&u->dm, u->lease_ns);
-    pthread_mutex_unlock(&u->mu);
+    portlock_unlock(&u->pl);
     return rc;
 }
 
@@ -217,9 +224,9 @@ static int ub_close(struct fesla_shutter *s, struct fesla_derr *e)
 {
     struct ub *u = UB(s);
     deadman_disarm(&u->dm);
-    pthread_mutex_lock(&u->mu);
+    portlock_lock(&u->pl);
     int rc = send_byte(u, u->close_byte, 0, e);
-    pthread_mutex_unlock(&u->mu);
+    portlock_unlock(&u->pl);
     return rc;
 }
 
@@ -227,7 +234,7 @@ static int ub_status(struct fesla_shutter *s, struct fesla_shutter_status *o, st
 {
     struct ub *u = UB(s);
     memset(o, 0, sizeof *o);
-    pthread_mutex_lock(&u->mu);
+    portlock_lock(&u->pl);
     try_reconnect(u);
     int rc = port_check(u, e);
     int64_t since = fesla_now_ns() - u->changed_ns;
@@ -239,7 +246,7 @@ static int ub_status(struct fesla_shutter *s, struct fesla_shutter_status *o, st
     o->lease_end_ns = u->commanded ? deadman_end(&u->dm) : 0;
     o->open_delay_s = u->o.open_delay_s;
     o->close_delay_s = u->o.close_delay_s;
-    pthread_mutex_unlock(&u->mu);
+    portlock_unlock(&u->pl);
     return rc;
 }
 
@@ -283,20 +290,20 @@ static int ub_create(const struct fesla_host *host, const char *name, const stru
     u->open_byte = (uint8_t)(base + off);
     u->close_byte = (uint8_t)(base + off + 1);
     u->default_lease_ns = o.lease_ms * 1000000;
-    pthread_mutex_init(&u->mu, NULL);
+    portlock_init(&u->pl, close_locked, u);
     if (deadman_start(&u->dm, ub_expire, u)) {
-        pthread_mutex_destroy(&u->mu);
+        portlock_destroy(&u->pl);
         close(u->fd);
         free(u);
         return fesla_fail(e, FESLA_E_NOMEM, "%s: cannot start the dead-man thread", name);
     }
     u->base.ops = &ub_ops;
-    pthread_mutex_lock(&u->mu);
+    portlock_lock(&u->pl);
     rc = send_byte(u, u->close_byte, 0, e); /* whatever it was doing before, it starts closed */
-    pthread_mutex_unlock(&u->mu);
+    portlock_unlock(&u->pl);
     if (rc) {
         deadman_stop(&u->dm);
-        pthread_mutex_destroy(&u->mu);
+        portlock_destroy(&u->pl);
         close(u->fd);
         free(u);
         return rc;

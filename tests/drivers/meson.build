@@ -10,6 +10,9 @@ drivers_env.set('FESLA_TEST_MODULES', meson.current_build_dir())
 
 test('abi', executable('test-abi', 'test-abi.c', dependencies: [driver_util_dep, cmocka]),
   suite: 'drivers', env: drivers_env)
+test('portlock', executable('test-portlock', 'test-portlock.c',
+    dependencies: [driver_util_dep, cmocka, dependency('threads')]),
+  suite: 'drivers', env: drivers_env)
 test('serial', executable('test-serial', 'test-serial.c', dependencies: [driver_util_dep, cmocka]),
   suite: 'drivers', env: drivers_env)
 test('loader', executable('test-loader', 'test-loader.c', dependencies: [loader_dep, cmocka]),
