@@ -163,13 +163,23 @@ static int check_sample(struct run *r, size_t i)
     for (size_t q = i - r->dwell_w; q <= i; q++)
         if (!(r->tr[q].lines & FESLA_LINE_GATE))
             return 0;
+    /* How far it went: the mean of the window's last quarter against its first. Two single
+     * samples would let the sensor's noise (a few nm each) fake a dwell on the slowest legal
+     * motion; the means have half the noise or less, and a steady motion moves them 3/4 of
+     * the window apart. */
+    size_t q4 = r->dwell_w / 4 ? r->dwell_w / 4 : 1, a = i - r->dwell_w, b = i + 1 - q4;
     double d2 = 0;
-    for (int k = 0; k < 3; k++)
-        d2 += pow(r->tr[i].act_um[k] - r->tr[i - r->dwell_w].act_um[k], 2);
-    if (sqrt(d2) >= r->dwell_um)
+    for (int k = 0; k < 3; k++) {
+        double m0 = 0, m1 = 0;
+        for (size_t q = 0; q < q4; q++)
+            m0 += r->tr[a + q].act_um[k], m1 += r->tr[b + q].act_um[k];
+        d2 += pow((m1 - m0) / (double)q4, 2);
+    }
+    double moved = sqrt(d2) * (double)r->dwell_w / (double)(b - a);
+    if (moved >= r->dwell_um)
         return 0;
     trip(r, CUT_ABORTED, FESLA_E_STATE, "the focus dwelt: %.3g um in %.3g ms with the gate on",
-         sqrt(d2), sf->dwell_ms);
+         moved, sf->dwell_ms);
     return 1;
 }
 

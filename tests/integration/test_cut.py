@@ -225,6 +225,17 @@ def test_dwell_guard_refuses_plans():
         assert d.ok("status")["state"] == "idle"
 
 
+def test_sensor_noise_is_not_a_dwell():
+    """The slowest legal motion (a cup's smallest rings, ~27 um/s near its pole) seen through a
+    noisy position sensor (20 nm rms per axis and sample, where two single samples fake a dwell) is not a dwell: the guard judges
+    the window's mean motion, not two single noisy samples."""
+    with Daemon(sim_config(stage="noise_um = 0.005\nfollowing_limit_um = 10")) as d:
+        d.ok("arm", seconds=60)
+        for _ in range(2):
+            r = d.ok("cut", pattern=pattern("cup_open_posterior"), anchor=ANCHOR, timeout=60)
+            assert r["status"] == "done", r
+
+
 def realtime(d):
     """Both the executor and its watchdog run SCHED_FIFO: only then is a reaction time a
     promise that load cannot break (as root, in CI)."""
@@ -362,6 +373,6 @@ if __name__ == "__main__":
                test_abort_closes_the_beam_within_a_servo_period, test_disarm_mid_cut,
                test_arming_expires, test_following_error_faults_and_latches,
                test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
-               test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans,
+               test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans, test_sensor_noise_is_not_a_dwell,
                test_every_device_is_watched_during_a_cut, test_fault_clear_retests_the_shutter,
                test_a_running_cut_is_in_the_file, test_a_cut_short_of_its_coverage_is_incomplete])
