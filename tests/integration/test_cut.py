@@ -227,9 +227,9 @@ def test_dwell_guard_refuses_plans():
 
 def test_sensor_noise_is_not_a_dwell():
     """The slowest legal motion (a cup's smallest rings, ~27 um/s near its pole) seen through a
-    noisy position sensor (20 nm rms per axis and sample, where two single samples fake a dwell) is not a dwell: the guard judges
-    the window's mean motion, not two single noisy samples."""
-    with Daemon(sim_config(stage="noise_um = 0.005\nfollowing_limit_um = 10")) as d:
+    noisy position sensor (20 nm rms per axis and sample, where two single samples faked a
+    dwell) is not a dwell: the guard judges the window's mean motion."""
+    with Daemon(sim_config(stage="noise_um = 0.02\nfollowing_limit_um = 10")) as d:
         d.ok("arm", seconds=60)
         for _ in range(2):
             r = d.ok("cut", pattern=pattern("cup_open_posterior"), anchor=ANCHOR, timeout=60)
