@@ -40,8 +40,9 @@ static int fault_now(struct sim_dev *d, int64_t *onset)
         code = FESLA_E_LOST, *onset = lost;
     if (silent <= now && silent < *onset)
         code = FESLA_E_TIMEOUT, *onset = silent;
-    if (code && !d->fault_logged) {
-        d->fault_logged = 1;
+    /* any device thread may be first to see it (the watchdog's safe() and the call it waits
+     * for): logged once */
+    if (code && !__atomic_exchange_n(&d->fault_logged, 1, __ATOMIC_ACQ_REL)) {
         pthread_mutex_lock(&d->w->mu);
         world_log(d->w, "F %s %s %lld\n", d->name, code == FESLA_E_LOST ? "lost" : "timeout",
                   (long long)*onset);
