@@ -664,6 +664,26 @@ static void phase_collect(struct run *r)
     picker_record(r);
 }
 
+/* A device whose every call takes more than half the watchdog's budget would trip it in the
+ * middle of a cut, beam on: refused before anything moves. The latency is the fastest of its
+ * recent status calls, so load (which only slows calls) does not refuse a fast link. */
+static int link_too_slow(struct run *r)
+{
+    static const char *const name[] = {"stage", "shutter", "gate"};
+    int64_t ns;
+    if (!r->c->nlink)
+        motion_report(r->c, 1, NULL); /* no snapshot yet: time one now */
+    int dev = motion_slowest_link(r->c, &ns);
+    int budget_ms = r->c->m->wd.timeout_ms;
+    if (dev < 0 || ns * 2 <= (int64_t)budget_ms * 1000000)
+        return 0;
+    snprintf(r->j->reason, sizeof r->j->reason,
+             "refused: every %s call takes %.1f ms or more, over half of [safety] "
+             "device_timeout_ms = %d: the watchdog would trip on it during the cut (a faster "
+             "link: e.g. sc10 baud = 115200)", name[dev], ns * 1e-6, budget_ms);
+    return 1;
+}
+
 void run_cut(struct motion_ctx *c, struct job *j)
 {
     struct run r = {.c = c, .j = j, .in = c->m->in, .P = j->prep};
@@ -680,6 +700,8 @@ void run_cut(struct motion_ctx *c, struct job *j)
         snprintf(j->reason, sizeof j->reason, "aborted before it started");
         return;
     }
+    if (link_too_slow(&r))
+        return;
     if (phase_settle(&r) == 0 && phase_load(&r) == 0 && phase_arm_record(&r) == 0 &&
         phase_wait(&r) == 0 && phase_open_beam(&r) == 0) {
         if (phase_start(&r) == 0)

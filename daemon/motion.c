@@ -50,7 +50,10 @@ int motion_report(struct motion_ctx *c, int force, struct motion_msg *out)
     struct motion_snapshot *s = &msg.snap;
     s->t_ns = now;
     struct fesla_derr e = {0, ""};
+    unsigned k = c->nlink++ % LINK_CALLS;
     s->stage_ok = in->stage->ops->status(in->stage, &s->stage, &e) == FESLA_OK;
+    int64_t t1 = fesla_now_ns();
+    c->link_ns[0][k] = t1 - now;
     /* the trail for cameras that do not know the stage; a running wave leaves its trace there
      * instead (until it starts, a cut's settling is snapshots like any other motion) */
     if (s->stage_ok && !c->tracing)
@@ -60,11 +63,14 @@ int motion_report(struct motion_ctx *c, int force, struct motion_msg *out)
         snprintf(msg.message, sizeof msg.message, "%s", e.message);
     }
     s->shutter_ok = in->shutter->ops->status(in->shutter, &s->shutter, &e) == FESLA_OK;
+    int64_t t2 = fesla_now_ns();
+    c->link_ns[1][k] = t2 - t1;
     if (!s->shutter_ok && s->stage_ok) {
         msg.code = e.code;
         snprintf(msg.message, sizeof msg.message, "%s", e.message);
     }
     s->gate_ok = in->gate->ops->status(in->gate, &s->gate, &e) == FESLA_OK;
+    c->link_ns[2][k] = fesla_now_ns() - t2;
     if (!s->gate_ok && s->stage_ok && s->shutter_ok) {
         msg.code = e.code;
         snprintf(msg.message, sizeof msg.message, "%s", e.message);
@@ -75,6 +81,22 @@ int motion_report(struct motion_ctx *c, int force, struct motion_msg *out)
     if (out)
         *out = msg;
     return 1;
+}
+
+int motion_slowest_link(const struct motion_ctx *c, int64_t *ns)
+{
+    unsigned n = c->nlink < LINK_CALLS ? c->nlink : LINK_CALLS;
+    int worst = -1;
+    *ns = 0;
+    for (int d = 0; d < 3 && n; d++) {
+        int64_t best = INT64_MAX;
+        for (unsigned i = 0; i < n; i++)
+            if (c->link_ns[d][i] < best)
+                best = c->link_ns[d][i];
+        if (worst < 0 || best > *ns)
+            worst = d, *ns = best;
+    }
+    return worst;
 }
 
 void motion_fault(struct motion_ctx *c, int code, const char *fmt, ...)

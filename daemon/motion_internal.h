@@ -13,7 +13,12 @@ struct motion_ctx {
     int64_t last_snap;
     struct job *running;
     int tracing;       /* a wave runs: the trail gets the recorder's trace, not snapshots */
+    /* How long each device's status call took in the last LINK_CALLS snapshots (stage,
+     * shutter, gate): the fastest of them is the link's own latency, which load only adds to. */
+    int64_t link_ns[3][8];
+    unsigned nlink;
 };
+#define LINK_CALLS 8
 
 /* 0 when sent (without wait it may not be, at the high-water mark). */
 int motion_send(struct motion_ctx *c, const struct motion_msg *msg, int wait);
@@ -32,5 +37,8 @@ void motion_sleep_ns(int64_t ns);
 /* The job failed: ok = 0, its API error code and message. */
 void job_error(struct job *j, const char *code, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 void run_cut(struct motion_ctx *c, struct job *j);
+/* The device (0 stage, 1 shutter, 2 gate) whose link is slowest, and its latency (the fastest
+ * of its recent status calls); -1 before the first snapshot. */
+int motion_slowest_link(const struct motion_ctx *c, int64_t *ns);
 
 #endif

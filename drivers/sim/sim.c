@@ -64,6 +64,11 @@ void sim_log_safe(struct sim_dev *d, int64_t t, int reaches)
 
 int sim_check(struct sim_dev *d, struct fesla_derr *err)
 {
+    if (d->c.latency_ms > 0) {
+        int64_t ns = (int64_t)(d->c.latency_ms * 1e6);
+        struct timespec ts = {ns / 1000000000, ns % 1000000000};
+        nanosleep(&ts, NULL);
+    }
     int64_t onset;
     int code = fault_now(d, &onset);
     if (code == FESLA_E_LOST)

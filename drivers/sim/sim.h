@@ -14,6 +14,7 @@ struct sim_common_opts {
     double fault_timeout_after_s; /* the device stops answering: calls wait, then TIMEOUT */
     int64_t timeout_ms;
     int fault_from;               /* 0: from the device's creation, 1: from the world's first wave */
+    double latency_ms;            /* every call takes this long: a slow link */
 };
 
 #define SIM_COMMON_OPTIONS(type)                                                                 \
@@ -28,7 +29,9 @@ struct sim_common_opts {
     {"fault_from", FESLA_OPT_ENUM, offsetof(type, c.fault_from), "create", 0, 0,               \
      sim_fault_from_choices,                                                                   \
      "fault_*_after_s count from the device's creation or from the start of its world's "     \
-     "first wave (a fault at a chosen moment of a cut)"}
+     "first wave (a fault at a chosen moment of a cut)"},                                     \
+    {"latency_ms", FESLA_OPT_DOUBLE, offsetof(type, c.latency_ms), "0", 0, 1000, NULL,         \
+     "every call takes this long, as on a slow link (an sc10 at 9600 baud: about 13 ms)"}
 
 extern const char *const sim_fault_from_choices[];
 

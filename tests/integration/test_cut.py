@@ -236,6 +236,23 @@ def test_sensor_noise_is_not_a_dwell():
             assert r["status"] == "done", r
 
 
+def test_a_link_too_slow_for_the_watchdog_is_refused():
+    """A shutter whose every call takes 12 ms (an SC10 at 9600 baud takes about 13) would trip
+    the 15 ms watchdog mid-cut, beam on: the cut is refused before anything moves, naming the
+    device and the setting. A 2 ms link cuts."""
+    with Daemon(sim_config(shutter="latency_ms = 12")) as d:
+        d.ok("arm", seconds=30)
+        r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR, timeout=30)
+        assert r["status"] == "failed" and r["pulses"] == 0, r
+        assert "shutter" in r["reason"] and "device_timeout_ms = 15" in r["reason"], r
+        s = d.ok("status")
+        assert s["state"] != "fault" and s["armed"], s
+    with Daemon(sim_config(shutter="latency_ms = 2")) as d:
+        d.ok("arm", seconds=30)
+        r = d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR, timeout=30)
+        assert r["status"] == "done", r
+
+
 def realtime(d):
     """Both the executor and its watchdog run SCHED_FIFO: only then is a reaction time a
     promise that load cannot break (as root, in CI)."""
@@ -374,5 +391,6 @@ if __name__ == "__main__":
                test_arming_expires, test_following_error_faults_and_latches,
                test_lost_stage_during_a_cut, test_device_that_stops_answering, test_stuck_shutters,
                test_line_driven_shutter_is_armed_for_every_cut, test_dwell_guard_refuses_plans, test_sensor_noise_is_not_a_dwell,
+               test_a_link_too_slow_for_the_watchdog_is_refused,
                test_every_device_is_watched_during_a_cut, test_fault_clear_retests_the_shutter,
                test_a_running_cut_is_in_the_file, test_a_cut_short_of_its_coverage_is_incomplete])
