@@ -146,7 +146,6 @@ struct sim_camera {
     double em_lambda_max;
     uint64_t rng;
     float *lam;
-    size_t seen_abl;
     int64_t t0_ns;          /* the specimen's clock starts here */
     /* acquisition, guarded by mu */
     pthread_mutex_t mu;
@@ -188,15 +187,15 @@ static void sync_specimen(struct sim_camera *c, int64_t t_ns, double stage[3], d
     pthread_mutex_lock(&w->mu);
     world_position_at(w, t_ns, stage);
     memcpy(origin, w->specimen_origin_stage, sizeof w->specimen_origin_stage);
-    size_t n = w->nabl - c->seen_abl;
+    size_t n = w->nabl;
     double(*q)[3] = n ? malloc(n * sizeof *q) : NULL;
     double *t = n ? malloc(n * sizeof *t) : NULL;
     if (q && t) {
         for (size_t i = 0; i < n; i++) {
-            memcpy(q[i], w->abl[c->seen_abl + i].q, sizeof q[i]);
-            t[i] = (w->abl[c->seen_abl + i].t_ns - c->t0_ns) * 1e-9;
+            memcpy(q[i], w->abl[i].q, sizeof q[i]);
+            t[i] = (w->abl[i].t_ns - c->t0_ns) * 1e-9;
         }
-        c->seen_abl = w->nabl;
+        w->nabl = 0; /* the specimen has them now: the world's list holds only what is new */
     }
     pthread_mutex_unlock(&w->mu);
     if (q && t)
@@ -288,13 +287,14 @@ static void expose(struct sim_camera *c, int64_t t_s, uint16_t *px, struct fesla
     memcpy(meta->stage_um, stage, sizeof stage);
 }
 
-/* Idle: a living specimen is brought along every half second (never while exposing). */
+/* Idle: the specimen is brought along every half second (never while exposing): a living one
+ * moves on, and every specimen takes the pulses delivered meanwhile, so that the world's
+ * ablation list never outgrows half a second of cutting. */
 static void idle(struct sim_camera *c)
 {
     int64_t until = now_ns() + 500000000;
     struct timespec ts = {until / 1000000000, until % 1000000000};
-    if (pthread_cond_timedwait(&c->cv, &c->mu, &ts) != ETIMEDOUT || c->acquiring || c->stop ||
-        c->o.specimen != SPECIMEN_TWIN)
+    if (pthread_cond_timedwait(&c->cv, &c->mu, &ts) != ETIMEDOUT || c->acquiring || c->stop)
         return;
     c->busy = true;
     pthread_mutex_unlock(&c->mu);

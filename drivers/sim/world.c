@@ -131,8 +131,18 @@ static void log_pulse(struct sim_world *w, int64_t t, const double pos[3], int d
     w->plog_count++;
 }
 
+/* A world whose camera never takes its pulses (none, or never filming a static slide) keeps
+ * at most this many; past it, every second one is let go: the picture of old cuts thins, the
+ * memory stays bounded. */
+#define ABL_MAX 262144
+
 static void ablate(struct sim_world *w, const double stage[3], int64_t t_ns)
 {
+    if (w->nabl == ABL_MAX) {
+        for (size_t i = 0; i < ABL_MAX / 2; i++)
+            w->abl[i] = w->abl[2 * i + 1];
+        w->nabl = ABL_MAX / 2;
+    }
     if (w->nabl == w->abl_cap) {
         size_t cap = w->abl_cap ? 2 * w->abl_cap : 4096;
         struct sim_ablation *a = realloc(w->abl, cap * sizeof *a);

@@ -104,7 +104,7 @@ struct sim_world {
     size_t plog_cap, plog_head, plog_count;
     bool plog_overrun;
 
-    /* what the pulses did, in specimen coordinates (append-only) */
+    /* what the pulses did, in specimen coordinates, until the camera's specimen takes them */
     struct sim_ablation *abl;
     size_t nabl, abl_cap;
     double specimen_origin_stage[3]; /* stage position that brings the specimen origin to focus */
