@@ -164,10 +164,9 @@ def test_following_error_faults_and_latches():
 
 
 def test_lost_stage_during_a_cut():
-    with Daemon(sim_config(stage="fault_lost_after_s = 3")) as d:
+    # lost 1 s into the wave (counted from its start, so planning under load cannot move it)
+    with Daemon(sim_config(stage="fault_from = wave\nfault_lost_after_s = 1")) as d:
         d.ok("arm", seconds=30)
-        while d.ok("status")["uptime_s"] < 2.0:
-            time.sleep(0.02)
         big = {"type": "plane", "normal": [1, 0, 0], "width": 60, "height": 40}  # about 2.5 s
         r = d.call("cut", pattern=big, anchor=ANCHOR, timeout=30)
         assert r["ok"], r
@@ -179,8 +178,13 @@ def test_lost_stage_during_a_cut():
 
 
 def test_device_that_stops_answering():
-    with Daemon(sim_config(shutter="fault_timeout_after_s = 1.5\ntimeout_ms = 100")) as d:
-        end = time.time() + 10
+    """A shutter that goes silent while the daemon is idle (2 s after a short cut's wave began,
+    long after it ended) becomes a fault from the idle snapshots."""
+    conf = sim_config(shutter="fault_from = wave\nfault_timeout_after_s = 2\ntimeout_ms = 100")
+    with Daemon(conf) as d:
+        d.ok("arm", seconds=30)
+        assert d.ok("cut", pattern=pattern("arc_front_Tm"), anchor=ANCHOR)["status"] == "done"
+        end = time.time() + 30
         while time.time() < end and d.ok("status")["state"] != "fault":
             time.sleep(0.05)
         assert_fault_latched(d, "shutter")
