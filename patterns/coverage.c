@@ -19,7 +19,6 @@
 
 struct point {
     float x[3];
-    float inv[2];  /* 1 / semi-axes^2 (lateral, axial) of its own part's voxel */
     uint16_t hit;  /* one bit per set of pulses (up to COVERAGE_SETS) */
     uint16_t part;
 };
@@ -30,6 +29,7 @@ struct coverage {
     int nparts;
     int64_t *part_n;  /* points of each part */
     int32_t *hits;    /* [part][COVERAGE_SETS]: points of the part each set covered */
+    float (*inv)[2];  /* per part: 1 / its voxel's semi-axes^2 (lateral, axial) */
     double a2, c2;    /* the largest voxel's semi-axes squared (lateral, axial): the reach */
     double lo[3], cs[3]; /* cells are the voxel's shape: taller along the optical axis */
     int nx, ny, nz;
@@ -76,11 +76,8 @@ static void add_point(struct sink *s, const double x[3])
         s->cap = cap;
     }
     struct point *p = &s->c->pt[s->n++];
-    const struct part *q = &s->pat->parts[s->part];
     for (int k = 0; k < 3; k++)
         p->x[k] = (float)x[k];
-    p->inv[0] = (float)(4 / sqr(q->lateral_um));
-    p->inv[1] = (float)(4 / sqr(q->axial_um));
     p->hit = 0;
     p->part = (uint16_t)s->part;
 }
@@ -146,10 +143,8 @@ static int sort_into_cells(struct coverage *c)
     c->start = calloc(ncell + 1, sizeof *c->start);
     c->open = malloc((ncell ? ncell : 1) * sizeof *c->open);
     int32_t *cell = malloc(c->npts * sizeof *cell);
-    struct point *sorted = malloc(c->npts * sizeof *sorted);
-    if (!c->start || !c->open || !cell || !sorted) {
+    if (!c->start || !c->open || !cell) {
         free(cell);
-        free(sorted);
         return -1;
     }
     for (int64_t i = 0; i < c->npts; i++) {
@@ -164,16 +159,20 @@ static int sort_into_cells(struct coverage *c)
         c->open[k] = c->start[k + 1];
         c->start[k + 1] += c->start[k];
     }
-    /* fill each cell from its end (open[] counts down), keeping the points' order */
-    for (int64_t i = c->npts - 1; i >= 0; i--) {
-        int32_t k = cell[i];
-        sorted[c->start[k] + --c->open[k]] = c->pt[i];
-    }
+    /* each point's place (open[] counts down), then the points moved there in place, cycle
+     * by cycle (no second copy of them: memory that is not faulted in afresh per plan) */
+    for (int64_t i = c->npts - 1; i >= 0; i--)
+        cell[i] = c->start[cell[i]] + --c->open[cell[i]];
+    for (int64_t i = 0; i < c->npts; i++)
+        while (cell[i] != i) {
+            int32_t j = cell[i];
+            struct point t = c->pt[j];
+            c->pt[j] = c->pt[i], c->pt[i] = t;
+            cell[i] = cell[j], cell[j] = j;
+        }
     for (int64_t k = 0; k < ncell; k++)
         c->open[k] = c->start[k + 1] - c->start[k];
     free(cell);
-    free(c->pt);
-    c->pt = sorted;
     return 0;
 }
 
@@ -216,9 +215,14 @@ struct coverage *coverage_new_sampled(const fesla_pattern *pat, double grid_um,
     c->nparts = pat->nparts;
     c->part_n = calloc(pat->nparts + 1, sizeof *c->part_n);
     c->hits = calloc((size_t)pat->nparts * COVERAGE_SETS, sizeof *c->hits);
-    if (!c->part_n || !c->hits) {
+    c->inv = malloc((size_t)pat->nparts * sizeof *c->inv);
+    if (!c->part_n || !c->hits || !c->inv) {
         coverage_free(c);
         return NULL;
+    }
+    for (int i = 0; i < pat->nparts; i++) {
+        c->inv[i][0] = (float)(4 / sqr(pat->parts[i].lateral_um));
+        c->inv[i][1] = (float)(4 / sqr(pat->parts[i].axial_um));
     }
     /* the first allocation large enough for the grid without keep-outs */
     s.cap = (int64_t)(1.1 * area / (g * g)) + 64 * pat->nparts;
@@ -263,10 +267,11 @@ static void reopen(struct coverage *c, int nsets)
         c->open[k] = c->start[k + 1] - c->start[k];
 }
 
-static bool covers(const struct point *p, const double x[3])
+static bool covers(const struct coverage *c, const struct point *p, const double x[3])
 {
+    const float *inv = c->inv[p->part];
     double dx = p->x[0] - x[0], dy = p->x[1] - x[1], dz = p->x[2] - x[2];
-    return (dx * dx + dy * dy) * p->inv[0] + dz * dz * p->inv[1] <= 1;
+    return (dx * dx + dy * dy) * inv[0] + dz * dz * inv[1] <= 1;
 }
 
 /* Point i of a cell is now covered by set s; points every set covers move behind the cell's
@@ -306,7 +311,7 @@ void coverage_mark_sets(struct coverage *c, const double (*x)[3], int nsets)
                     int32_t first = c->start[cell], open = c->open[cell];
                     for (int32_t i = first; i < first + open;) {
                         int32_t was = open;
-                        if (!(c->pt[i].hit >> s & 1) && covers(&c->pt[i], x[s]))
+                        if (!(c->pt[i].hit >> s & 1) && covers(c, &c->pt[i], x[s]))
                             open = hit(c, first, open, i, s);
                         i += open == was; /* a retired point's place holds the next one */
                     }
@@ -317,18 +322,20 @@ void coverage_mark_sets(struct coverage *c, const double (*x)[3], int nsets)
 
 /* ---- many pulses at once, point by point ------------------------------------------------ */
 
-/* Pulses bucketed into the points' cells, widened by the reach so that every pulse that can
- * touch a point has a cell, one grid per set: entries sorted by set, then cell, then pulse. */
+/* One set's pulses bucketed into the points' cells, widened by the reach so that every pulse
+ * that can touch a point has a cell: entries sorted by cell, then by pulse. */
 struct buckets {
     int e[3];       /* widened grid: n + 2 reach per axis */
     int64_t ncell;
-    int32_t *start; /* set * ncell + cell -> first entry, size nsets * ncell + 1 */
-    double (*x)[3];
+    int32_t *start; /* cell -> first entry, size ncell + 2 */
+    int32_t *key;   /* per pulse: its cell, or -1 */
+    int32_t *ent;   /* entries: pulse indices */
     int nrow;
     int64_t row[64]; /* offsets of the rows of cells around a cell, its own row first */
+    int lo[3], hi[3]; /* the cells of the points the set's pulses can reach */
 };
 
-static int64_t bucket_of(const struct coverage *c, const struct buckets *b, const double x[3])
+static int64_t bucket_of(const struct coverage *c, struct buckets *b, const double x[3])
 {
     int i[3], r[3] = {c->reach_xy, c->reach_xy, c->reach_z};
     for (int k = 0; k < 3; k++) {
@@ -337,11 +344,15 @@ static int64_t bucket_of(const struct coverage *c, const struct buckets *b, cons
             return -1; /* beyond every point's reach */
         i[k] = (int)f;
     }
+    /* widened cell i reaches the points' cells i - 2r .. i */
+    for (int k = 0; k < 3; k++) {
+        b->lo[k] = i[k] - 2 * r[k] < b->lo[k] ? i[k] - 2 * r[k] : b->lo[k];
+        b->hi[k] = i[k] > b->hi[k] ? i[k] : b->hi[k];
+    }
     return ((int64_t)i[2] * b->e[1] + i[1]) * b->e[0] + i[0];
 }
 
-static int fill_buckets(const struct coverage *c, struct buckets *b, const double (*x)[3],
-                        int64_t n, int nsets)
+static int new_buckets(const struct coverage *c, struct buckets *b, int64_t n)
 {
     int rx = c->reach_xy, rz = c->reach_z;
     b->e[0] = c->nx + 2 * rx, b->e[1] = c->ny + 2 * rx, b->e[2] = c->nz + 2 * rz;
@@ -353,111 +364,110 @@ static int fill_buckets(const struct coverage *c, struct buckets *b, const doubl
                 b->row[b->nrow++] = ((int64_t)dz * b->e[1] + dy) * b->e[0];
     if (b->nrow != (2 * rz + 1) * (2 * rx + 1))
         return -1; /* reach of more than a few cells: mark pulse by pulse */
-    int64_t nkey = nsets * b->ncell;
-    b->start = calloc(nkey + 2, sizeof *b->start);
-    int32_t *key = malloc((n ? n : 1) * sizeof *key);
-    if (!b->start || !key) {
-        free(key);
-        return -1;
-    }
-    int64_t kept = 0;
-    for (int64_t e = 0; e < n; e++) {
-        int64_t k = bucket_of(c, b, x[e]);
-        key[e] = k < 0 ? -1 : (int32_t)((e % nsets) * b->ncell + k);
-        if (k >= 0)
-            b->start[key[e] + 2]++, kept++;
-    }
-    b->x = malloc((kept ? kept : 1) * sizeof *b->x);
-    if (!b->x) {
-        free(key);
-        return -1;
-    }
-    for (int64_t k = 0; k < nkey; k++)
-        b->start[k + 2] += b->start[k + 1];
-    /* start[k + 1] counts up as entries of key k are placed; then it is key k + 1's start */
-    for (int64_t e = 0; e < n; e++)
-        if (key[e] >= 0)
-            v3_copy(b->x[b->start[key[e] + 1]++], x[e]);
-    free(key);
-    return 0;
+    b->start = malloc((b->ncell + 2) * sizeof *b->start);
+    b->key = malloc(n * sizeof *b->key);
+    b->ent = malloc(n * sizeof *b->ent);
+    return b->start && b->key && b->ent ? 0 : -1;
 }
 
-/* For each set that does not cover point p yet (in cell q of the widened grid): the pulse that
+static void free_buckets(struct buckets *b)
+{
+    free(b->start);
+    free(b->key);
+    free(b->ent);
+}
+
+/* Set s's pulses into the buckets (counting sort). */
+static void fill_buckets(const struct coverage *c, struct buckets *b, const double (*x)[3],
+                         int64_t n, int nsets, int s)
+{
+    memset(b->start, 0, (b->ncell + 2) * sizeof *b->start);
+    int n3[3] = {c->nx, c->ny, c->nz};
+    for (int k = 0; k < 3; k++)
+        b->lo[k] = n3[k], b->hi[k] = -1;
+    for (int64_t k = 0; k < n; k++) {
+        int64_t cell = bucket_of(c, b, x[k * nsets + s]);
+        b->key[k] = (int32_t)cell;
+        if (cell >= 0)
+            b->start[cell + 2]++;
+    }
+    for (int64_t k = 0; k < b->ncell; k++)
+        b->start[k + 2] += b->start[k + 1];
+    /* start[k + 1] counts up as entries of cell k are placed; then it is cell k + 1's start */
+    for (int64_t k = 0; k < n; k++)
+        if (b->key[k] >= 0)
+            b->ent[b->start[b->key[k] + 1]++] = (int32_t)k;
+    for (int k = 0; k < 3; k++)
+        b->lo[k] = b->lo[k] < 0 ? 0 : b->lo[k], b->hi[k] = b->hi[k] < n3[k] ? b->hi[k] : n3[k] - 1;
+}
+
+/* Whether a pulse of set s covers point p (in cell q of the widened grid): the pulse that
  * covered the point searched before (a neighbour, most often covered by the same pulse), else
  * every pulse of the set near p, its own row of cells first, until one covers it. */
-static void search_point(struct coverage *c, const struct buckets *b, int64_t q, struct point *p,
-                         double (*hint)[3])
+static bool search_point(const struct coverage *c, const struct buckets *b, const double (*x)[3],
+                         int nsets, int s, int64_t q, const struct point *p, double hint[3])
 {
+    if (covers(c, p, hint))
+        return true;
     int w = 2 * c->reach_xy + 1;
-    for (uint32_t todo = c->full & ~(uint32_t)p->hit; todo; todo &= todo - 1) {
-        int s = __builtin_ctz(todo);
-        const double *x = hint[s];
-        if (!covers(p, x)) {
-            x = NULL;
-            const int32_t *st = b->start + s * b->ncell + q;
-            for (int j = 0; j < b->nrow && !x; j++)
-                for (int32_t e = st[b->row[j]], e1 = st[b->row[j] + w]; e < e1; e++)
-                    if (covers(p, b->x[e])) {
-                        x = b->x[e];
-                        v3_copy(hint[s], x);
-                        break;
-                    }
+    const int32_t *st = b->start + q;
+    for (int j = 0; j < b->nrow; j++)
+        for (int32_t e = st[b->row[j]], e1 = st[b->row[j] + w]; e < e1; e++) {
+            const double *y = x[(int64_t)b->ent[e] * nsets + s];
+            if (covers(c, p, y)) {
+                v3_copy(hint, y);
+                return true;
+            }
         }
-        if (x) {
-            p->hit |= (uint16_t)(1u << s);
-            c->hits[(size_t)p->part * COVERAGE_SETS + s]++;
-        }
-    }
+    return false;
 }
 
-/* n pulses of nsets sets each (x[k * nsets + s]): the same marks as n calls of
- * coverage_mark_sets, found the other way round. Each point still open looks for the pulses
- * near it and stops at the first that covers it for each set: a point is tested against a
- * handful of pulses instead of against every pulse that passes near it. */
-int coverage_mark_many(struct coverage *c, const double (*x)[3], int64_t n, int nsets)
+/* Set s of n pulses against every point still open. */
+static void mark_set(struct coverage *c, const struct buckets *b, const double (*x)[3], int nsets,
+                     int s)
 {
-    if (!c || c->npts == 0 || nsets < 1 || n < 1)
-        return 0;
-    if (nsets > c->nsets)
-        reopen(c, nsets);
-    struct buckets b = {{0}, 0, NULL, NULL, 0, {0}};
-    if (fill_buckets(c, &b, x, n * nsets, nsets)) {
-        free(b.start);
-        free(b.x);
-        for (int64_t k = 0; k < n; k++) /* the slow way, in little memory */
-            coverage_mark_sets(c, &x[k * nsets], nsets);
-        return 0;
-    }
     int rx = c->reach_xy, rz = c->reach_z;
-    double hint[COVERAGE_SETS][3];
-    for (int s = 0; s < nsets; s++)
-        v3_set(hint[s], INFINITY, INFINITY, INFINITY);
-    for (int qz = 0; qz < c->nz; qz++)
-        for (int qy = 0; qy < c->ny; qy++)
-            for (int qx = 0; qx < c->nx; qx++) {
+    double hint[3] = {INFINITY, INFINITY, INFINITY};
+    for (int qz = b->lo[2]; qz <= b->hi[2]; qz++)
+        for (int qy = b->lo[1]; qy <= b->hi[1]; qy++)
+            for (int qx = b->lo[0]; qx <= b->hi[0]; qx++) {
                 int64_t cell = ((int64_t)qz * c->ny + qy) * c->nx + qx;
                 int32_t first = c->start[cell], open = c->open[cell];
-                if (open == 0)
-                    continue;
                 /* the cell's own row in the widened grid, at its first x */
-                int64_t q = ((int64_t)(qz + rz) * b.e[1] + qy + rx) * b.e[0] + qx;
+                int64_t q = ((int64_t)(qz + rz) * b->e[1] + qy + rx) * b->e[0] + qx;
                 for (int32_t i = first; i < first + open;) {
-                    struct point *p = &c->pt[i];
-                    search_point(c, &b, q, p, hint);
-                    if (p->hit == c->full) {
-                        struct point t = *p;
-                        *p = c->pt[first + open - 1];
-                        c->pt[first + open - 1] = t;
-                        open--;
-                    } else {
-                        i++;
-                    }
+                    int32_t was = open;
+                    if (!(c->pt[i].hit >> s & 1) && search_point(c, b, x, nsets, s, q, &c->pt[i], hint))
+                        open = hit(c, first, open, i, s);
+                    i += open == was; /* a retired point's place holds the next one */
                 }
                 c->open[cell] = open;
             }
-    free(b.start);
-    free(b.x);
-    return 0;
+}
+
+/* n pulses of nsets sets each (x[k * nsets + s]): the same marks as n calls of
+ * coverage_mark_sets, found the other way round, one set at a time. Each point still open
+ * looks for the set's pulses near it and stops at the first that covers it: a point is tested
+ * against a handful of pulses instead of against every pulse that passes near it. */
+void coverage_mark_many(struct coverage *c, const double (*x)[3], int64_t n, int nsets)
+{
+    if (!c || c->npts == 0 || nsets < 1 || n < 1)
+        return;
+    if (nsets > c->nsets)
+        reopen(c, nsets);
+    struct buckets b;
+    memset(&b, 0, sizeof b);
+    if (new_buckets(c, &b, n)) {
+        free_buckets(&b);
+        for (int64_t k = 0; k < n; k++) /* the slow way, in little memory */
+            coverage_mark_sets(c, &x[k * nsets], nsets);
+        return;
+    }
+    for (int s = 0; s < nsets; s++) {
+        fill_buckets(c, &b, x, n, nsets, s);
+        mark_set(c, &b, x, nsets, s);
+    }
+    free_buckets(&b);
 }
 
 double coverage_value(const struct coverage *c) { return coverage_part_value(c, 0, -1); }
@@ -491,5 +501,6 @@ void coverage_free(struct coverage *c)
     free(c->open);
     free(c->part_n);
     free(c->hits);
+    free(c->inv);
     free(c);
 }

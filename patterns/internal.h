@@ -354,8 +354,8 @@ void coverage_mark(struct coverage *c, const double x[3]);
 #define COVERAGE_SETS 16
 void coverage_mark_sets(struct coverage *c, const double (*x)[3], int nsets);
 /* n pulses of nsets sets each, x[k * nsets + s]: the same marks as n coverage_mark_sets(),
- * cheaper when pulses are dense. 0, or -1 out of memory (nothing marked). */
-int coverage_mark_many(struct coverage *c, const double (*x)[3], int64_t n, int nsets);
+ * cheaper when pulses are dense (pulse by pulse when memory for that is short). */
+void coverage_mark_many(struct coverage *c, const double (*x)[3], int64_t n, int nsets);
 double coverage_value(const struct coverage *c);
 double coverage_part_value(const struct coverage *c, int set, int part);
 void coverage_free(struct coverage *c);
