@@ -24,9 +24,13 @@
 #define VERIFY_POINTS 10000.0
 #define VERIFY_MARGIN(s) ((s) == 0 ? 0.0007 : 0.002)
 /* Pulses are marked in batches of this many (coverage_mark_many): dense pulses are then
- * cheaper to mark from the surface's side. Small (0.3 MB with 7 stages) so that the memory
- * is reused from plan to plan, not faulted in afresh (which cost more than the marking). */
+ * cheaper to mark from the surface's side, and a batch's buckets stay small. The batch's
+ * memory is reserved 8 times larger (2.75 MB with 7 stages, never touched beyond the batch):
+ * glibc then keeps a plan's heap from one plan to the next instead of handing it back and
+ * faulting it in again (measured: 1500 page faults, 8 ms of system time per cup plan when
+ * everything is small, 50 like this). */
 #define VERIFY_BATCH 2048
+#define VERIFY_RESERVE (8 * VERIFY_BATCH)
 
 struct verify {
     const fesla_pattern *pat;
@@ -131,7 +135,7 @@ struct verify *verify_new(const fesla_pattern *pat, const struct family *fam)
     }
     double g = fmin(sqrt(area / VERIFY_POINTS), 0.5 * a);
     v->cov = coverage_new_sampled(pat, g, 250000, true);
-    v->batch = malloc((size_t)VERIFY_BATCH * v->nstage * sizeof *v->batch);
+    v->batch = malloc((size_t)VERIFY_RESERVE * v->nstage * sizeof *v->batch);
     if (!v->cov || !v->batch) {
         verify_free(v);
         return NULL;
