@@ -420,12 +420,9 @@ fesla_plan *fesla_plan_create(const fesla_pattern *pat, const fesla_model *model
     /* A plan that misses the guarantee somewhere in the box is tried again slower (every
      * margin of the raster grows as the speed drops) before it is refused or, on request,
      * kept as partial at the speed asked for. */
-    /* slower for what lags, denser for the slivers passes leave at keep-outs and edges (on
-     * small cylinders and arcs with keep-outs, the last two turn about half of what would
-     * be refused into complete plans: tests/patterns/generate.py) */
-    static const double slower[] = {1, 0.7, 1, 0.5, 0.35, 0.35, 0.25},
-                        denser[] = {1, 1, 1.5, 1.5, 2, 3, 4};
-    for (int i = 0; i < (int)(sizeof slower / sizeof slower[0]); i++) {
+    /* slower for what lags, denser for the slivers passes leave at keep-outs and edges */
+    static const double slower[] = {1, 0.7, 1, 0.5, 0.35}, denser[] = {1, 1, 1.5, 1.5, 2};
+    for (int i = 0; i < 5; i++) {
         fesla_plan_options oi = o;
         oi.speed = o.speed * slower[i];
         oi.density = fmin(o.density * denser[i], 4);
