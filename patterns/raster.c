@@ -700,6 +700,161 @@ static int raster_plane(struct traj *tr, const fesla_pattern *pat, int pi, const
     return 0;
 }
 
+/* ---- axial lines (open cylinders) -------------------------------------------------------- */
+
+/* A scratch trajectory that ends where tr ends (a copy of its last piece): a candidate raster
+ * is built in it, timed, and kept (its pieces after the first appended to tr) or dropped. */
+static void scratch_from(struct traj *s, const struct traj *tr)
+{
+    traj_init(s);
+    traj_adopt(s, tr, tr->n - 1);
+}
+
+static int keep_scratch(struct traj *tr, const struct traj *s)
+{
+    for (int i = 1; i < s->n; i++)
+        if (traj_adopt(tr, s, i))
+            return -1;
+    return 0;
+}
+
+/* Across-line half-width a line along the axis covers at angle th (its pass spacing is twice
+ * this): the voxel across the line in the tangent plane, shrunk for little normal error
+ * (straight lines in the surface make none; a quarter of the gate's tolerance is kept). */
+static double axial_band(const struct design *D, const struct part *p, double th, double d)
+{
+    double n[3], t[3];
+    arc_dirs(p, th, n, t);
+    double rn = voxel_radius(p, n), dn = 0.25 * D->tol_gate;
+    double rq = shrunk(voxel_radius(p, t), dn, rn), rt = shrunk(voxel_radius(p, p->a), dn, rn);
+    return band(rq, rt, d) / D->density;
+}
+
+/* An open cylinder as straight lines along its axis, serpentine around it, and k flat rings at
+ * each end. The rings follow the ends, never crossing them; the lines stop short of the ends
+ * (their gate is shut beyond, where the rings cut) and turn around gate-off, so no line ever
+ * crosses an edge: a line's speed is bounded only by how far the family's lag spreads its last
+ * pulses along the axis, which the rings' band must absorb, and by the pulse spacing; vfrac of
+ * that bound is used (faster lines are further apart, since pulses are, and turn around
+ * longer: the caller tries several). Lines
+ * along the axis make no curvature error, so they are not held to the ring rate that bounds a
+ * helix; what they pay is a turnaround each. Unshaped only (a shaper's delayed copies would
+ * leave each line's first span uncut). */
+static int axial_lines(struct traj *tr, const struct design *D, const struct part *p, int pi,
+                       int k, double vfrac, double b_ring, struct raster_out *ro)
+{
+    double R = p->radius, L = p->length;
+    if (L < 4 * k * b_ring + 0.5)
+        return -1; /* the rings would cover it all: no room for lines */
+    double rt = voxel_radius(p, p->a);
+    /* the lines' cut stops just short of the ends (a member that leads is clipped there by
+     * the gate); a member that lags stops short by its share of the lag spread, and its last
+     * pulses, reaching 0.4 rt beyond, must still meet the rings' band of 2 k b_ring */
+    double w = 0.25 * b_ring;
+    double slack = fmax(2 * k * b_ring - w + 0.4 * rt - 0.03, 0.02);
+    double spread = lag_spread(D, p->a);
+    double v = vfrac * fmin(cut_speed(D, p), EDGE_K * slack / (spread / 2) * D->speed);
+    /* line angles: equal steps of the integral of 1 / spacing around the circumference */
+    enum { NTH = 360 };
+    double cum[NTH + 1];
+    cum[0] = 0;
+    for (int i = 0; i < NTH; i++) {
+        double th = 2 * M_PI * (i + 0.5) / NTH;
+        cum[i + 1] = cum[i] + 2 * M_PI * R / NTH / (2 * axial_band(D, p, th, v / D->rep_hz));
+    }
+    int N = (int)ceil(cum[NTH] - 1e-9);
+    if (N < 2 || N > 4000)
+        return -1;
+    struct kstate cur;
+    traj_end_state(tr, &cur);
+    double rel[3];
+    v3_sub(rel, cur.p, p->c);
+    double th0 = atan2(v3_dot(rel, p->e2), v3_dot(rel, p->e1));
+    int sgn = v3_dot(rel, p->a) > 0 ? -1 : 1;
+    snprintf(ro->name, sizeof ro->name, "axial");
+    /* rings at the near end first, the lines, then the far end's */
+    for (int end = 0; end < 2; end++) {
+        if (end == 1) {
+            int j = 0;
+            for (int i = 0; i < N; i++) {
+                double target = cum[NTH] * i / N;
+                while (j < NTH && cum[j + 1] < target)
+                    j++;
+                double th = th0 + 2 * M_PI * (j + (target - cum[j]) / (cum[j + 1] - cum[j])) / NTH;
+                double n[3], t[3], q[3];
+                arc_dirs(p, th, n, t);
+                v3_axpy(q, p->c, R, n);
+                struct kstate entry = {0};
+                v3_axpy(entry.p, q, -sgn * (L / 2 - w), p->a);
+                v3_scale(entry.v, p->a, sgn * v);
+                traj_move(tr, &entry, D, i == 0 ? D->t_approach : 0);
+                struct piece *pc = traj_push(tr, PIECE_LINE);
+                if (!pc)
+                    return -1;
+                v3_copy(pc->line.p0, entry.p);
+                v3_scale(pc->line.d, p->a, sgn);
+                profile_begin(&pc->line.prof, &tr->pool, 0, v);
+                profile_cruise_dist(&pc->line.prof, &tr->pool, L - 2 * w);
+                pc->T = pc->line.prof.T;
+                pc->cut = 1;
+                pc->part = pi;
+                pc->lag = 0;
+                tr->t = pc->t0 + pc->T;
+                ro->cut_length_um += L - 2 * w;
+                sgn = -sgn;
+            }
+        }
+        /* end rings: at the end the lines start from, then at the other */
+        double side = end == 0 ? -sgn : (N % 2 ? -sgn : sgn);
+        for (int r = 0; r < k; r++) {
+            double c[3];
+            v3_axpy(c, p->c, side * (L / 2 - b_ring - 2 * b_ring * r), p->a);
+            if (rim_pass(tr, D, p, pi, c, p->e1, p->e2, R, ro) < 0)
+                return -1;
+        }
+    }
+    return 0;
+}
+
+/* A full turn (open cylinder, 360-degree arc): one helix, or axial lines with end rings
+ * (unshaped, not on a denser retry, and on surfaces no keep-out touches: lines split by a
+ * keep-out are not designed here), whichever is shorter as built. */
+static int full_arc(struct traj *tr, const struct design *D, const struct part *p, int pi,
+                    double vcap, int n, double h, double pad, bool a_rev, double b,
+                    struct raster_out *ro)
+{
+    struct traj best;
+    scratch_from(&best, tr);
+    struct raster_out rbest = *ro;
+    if (helix(&best, D, p, pi, vcap, n, h, pad, a_rev, &rbest) < 0) {
+        traj_free(&best);
+        return -1;
+    }
+    static const double vfrac[] = {1, 0.7, 0.5, 0.35};
+    /* A plan retried with denser passes (plan.c) goes back to the helix: density is for the
+     * slivers passes leave at keep-outs and edges, and what makes lines miss is the ringing
+     * across them after each turnaround, which a helix, turning at one rate, does not have. */
+    bool lines = D->shape.kind == FESLA_SHAPER_NONE && D->density <= 1;
+    for (int k = 0; k < p->nkeep; k++) /* a keep-out that misses the surface changes nothing */
+        lines &= surface_distance(p, p->keep[k].c) >= p->keep[k].r + rim_offset(D);
+    for (int c = 0; lines && c < 12; c++) {
+        struct traj cand;
+        scratch_from(&cand, tr);
+        struct raster_out rc = *ro;
+        if (axial_lines(&cand, D, p, pi, 1 + c / 4, vfrac[c % 4], b, &rc) == 0 && !cand.oom &&
+            !cand.pool.oom && cand.t < best.t) {
+            traj_free(&best);
+            best = cand, rbest = rc;
+        } else {
+            traj_free(&cand);
+        }
+    }
+    int r = keep_scratch(tr, &best);
+    traj_free(&best);
+    *ro = rbest;
+    return r;
+}
+
 static int raster_arc(struct traj *tr, const fesla_pattern *pat, int pi, const struct design *D,
                       struct raster_out *ro, fesla_error *err)
 {
@@ -730,8 +885,9 @@ static int raster_arc(struct traj *tr, const fesla_pattern *pat, int pi, const s
     bool a_rev = v3_dot(rel, p->a) > 0 && n > 1;
 
     if (full)
-        return helix(tr, D, p, pi, vcap, n, h, pad, a_rev, ro) < 0 ? -1
-                                                                  : contour_curved(tr, D, p, pi, ro);
+        return full_arc(tr, D, p, pi, vcap, n, h, pad, a_rev, b, ro) < 0
+                   ? -1
+                   : contour_curved(tr, D, p, pi, ro);
     snprintf(ro->name, sizeof ro->name, "rings");
     /* span edges are crossed along the tangent there */
     double n0[3], t0[3], n1[3], t1[3];

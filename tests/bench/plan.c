@@ -1,6 +1,7 @@
 /* tests/bench/plan — the planner's speed and accuracy on the paper's patterns.
  *
- *   plan [--repeats N] [--sweep] [--shaper KIND] [--json] PATTERN.json...
+ *   plan [--repeats N] [--sweep] [--shaper KIND] [--json] [--model FILE] [--f-width W]
+ *        [--zeta-width W] PATTERN.json...
  *
  * For every pattern: planning CPU time (p50/p99 over repeats: building the plan, verifying it
  * over the model's box and producing every sample with its robust gate), the plan's duration
@@ -9,6 +10,11 @@
  * centre): the largest p99, and the corner with the lowest coverage. --sweep adds the run-time-against-error table: the
  * speed knob from 0.5 to 2 (1 = the planner's robust choice) against duration and worst-case
  * p99/coverage. Prints a table, and with --json one JSON object per line.
+ * --model plans for a model file (e.g. tests/bench/models/sim-default-identified.json, the
+ * default sim stage as stage.identify found it) instead of p545; --f-width W replaces every
+ * axis' f range by nominal * (1 -+ W), the rest of the box as it is (the duration against
+ * box width table of docs/planner.md); --zeta-width W the same for zeta. When the box has a width in gain or delay, the two
+ * stages whose lag is most extreme in every parameter at once are judged too.
  * Never a timed test: run it, read the numbers (tests/bench/README.md).
  */
 #include "fesla-patterns.h"
@@ -56,9 +62,11 @@ static const char *base(const char *p)
     return s ? s + 1 : p;
 }
 
-/* Nominal, then every corner of the model's box in f and zeta: the lateral axes x and y at one
- * corner of theirs, z at any corner of its own (4 x 4), and the box's centre. */
-#define NSTAGES 18
+/* Nominal, then every corner of the model's box in f and zeta (gain and delay at their
+ * centre): the lateral axes x and y at one corner of theirs, z at any corner of its own
+ * (4 x 4), the box's centre, and the two lag extremes over every parameter (slowest: f low,
+ * zeta high, gain low, delay long; fastest: the reverse). */
+#define NSTAGES 20
 struct judged {
     fesla_summary s[NSTAGES];
     char name[NSTAGES][48];
@@ -83,6 +91,13 @@ static int judge(fesla_plan *plan, const fesla_model *m, struct judged *j)
     double mid[3][4] = {{0.5, 0.5, 0.5, 0.5}, {0.5, 0.5, 0.5, 0.5}, {0.5, 0.5, 0.5, 0.5}};
     models[17] = fesla_model_box_point(m, mid);
     snprintf(j->name[17], sizeof j->name[0], "centre");
+    for (int e = 0; e < 2; e++) {
+        double w[3][4];
+        for (int k = 0; k < 3; k++)
+            w[k][0] = e, w[k][1] = 1 - e, w[k][2] = e, w[k][3] = 1 - e;
+        models[18 + e] = fesla_model_box_point(m, w);
+        snprintf(j->name[18 + e], sizeof j->name[0], e ? "fastest" : "slowest");
+    }
     fesla_error e;
     j->worst = 0;
     for (int i = 0; i < NSTAGES; i++) {
@@ -100,6 +115,8 @@ static int judge(fesla_plan *plan, const fesla_model *m, struct judged *j)
 int main(int argc, char **argv)
 {
     int repeats = 30, sweep = 0, json = 0;
+    const char *model_path = NULL;
+    double f_width = 0, zeta_width = 0;
     fesla_plan_options opt;
     fesla_plan_options_default(&opt);
     int first = 1;
@@ -118,8 +135,15 @@ int main(int argc, char **argv)
                          : !strcmp(k, "zvd") ? FESLA_SHAPER_ZVD
                          : !strcmp(k, "ei")  ? FESLA_SHAPER_EI
                                              : FESLA_SHAPER_AUTO;
+        } else if (!strcmp(argv[first], "--model") && first + 1 < argc) {
+            model_path = argv[++first];
+        } else if (!strcmp(argv[first], "--f-width") && first + 1 < argc) {
+            f_width = atof(argv[++first]);
+        } else if (!strcmp(argv[first], "--zeta-width") && first + 1 < argc) {
+            zeta_width = atof(argv[++first]);
         } else {
-            fprintf(stderr, "usage: plan [--repeats N] [--sweep] [--shaper K] [--json] P.json...\n");
+            fprintf(stderr, "usage: plan [--repeats N] [--sweep] [--shaper K] [--json] "
+                            "[--model FILE] [--f-width W] [--zeta-width W] P.json...\n");
             return 2;
         }
     }
@@ -127,6 +151,26 @@ int main(int argc, char **argv)
         repeats = 1;
     fesla_model model;
     fesla_model_p545(&model);
+    if (model_path) {
+        char *mt = slurp(model_path);
+        fesla_error me;
+        if (!mt || fesla_model_parse(&model, mt, strlen(mt), &me)) {
+            fprintf(stderr, "%s: cannot load model%s%s\n", model_path, mt ? ": " : "",
+                    mt ? me.problem : "");
+            return 2;
+        }
+        free(mt);
+    }
+    for (int k = 0; k < 3; k++) {
+        if (f_width > 0) {
+            model.box[k].f_hz[0] = model.axis[k].f_hz * (1 - f_width);
+            model.box[k].f_hz[1] = model.axis[k].f_hz * (1 + f_width);
+        }
+        if (zeta_width > 0) {
+            model.box[k].zeta[0] = model.axis[k].zeta * (1 - zeta_width);
+            model.box[k].zeta[1] = model.axis[k].zeta * (1 + zeta_width);
+        }
+    }
     static fesla_sample buf[4096];
     printf("%-24s %7s %7s %6s %6s | %-13s | %-13s | %-15s %-13s | %5s %5s %5s\n", "pattern",
            "cpu50ms", "cpu99ms", "dur_ms", "pulses", "nominal p99/cov", "max p99 corner",
