@@ -142,11 +142,12 @@ static void *camera_main(void *arg)
         s->width = f.width, s->height = f.height;
         ring_commit(&q->ring);
         atomic_fetch_add(&q->frames_read, 1);
-        if (q->a.tap) /* the tracker copies what it wants or drops the frame: it never waits */
-            q->a.tap->frame(q->a.tap->ctx,
-                            &(struct acq_frame){s->index, s->t_camera_s, s->t_start_ns, s->exposure_s,
-                                                {s->stage_um[0], s->stage_um[1], s->stage_um[2]},
-                                                s->width, s->height, s->px});
+        /* the taps (tracker, live image) copy what they want or drop the frame: never a wait */
+        const struct acq_frame af = {s->index, s->t_camera_s, s->t_start_ns, s->exposure_s,
+                                     {s->stage_um[0], s->stage_um[1], s->stage_um[2]},
+                                     s->width, s->height, s->px};
+        for (int k = 0; k < q->a.ntaps; k++)
+            q->a.taps[k]->frame(q->a.taps[k]->ctx, &af);
     }
     cam->ops->stop(cam, &e);
     free(scratch);
@@ -344,13 +345,10 @@ static void write_frame(struct writer *w, const struct slot *s)
     preview(w, s);
 }
 
-/* The tap's rows (tracks) into the store; at the end, a moment for the frames it still has. */
-static void file_tracks(struct writer *w, int last)
+/* A tap's rows (tracks) into the store; at the end, a moment for the frames it still has. */
+static void file_tap_rows(struct writer *w, const struct acq_tap *tap, int last)
 {
     struct acquisition *q = w->q;
-    const struct acq_tap *tap = q->a.tap;
-    if (!tap)
-        return;
     struct store_track rows[64];
     char err[512];
     int64_t until = fesla_now_ns() + 200000000LL;
@@ -364,6 +362,13 @@ static void file_tracks(struct writer *w, int last)
             return;
         sleep_us(1000);
     }
+}
+
+static void file_tracks(struct writer *w, int last)
+{
+    for (int k = 0; k < w->q->a.ntaps; k++)
+        if (w->q->a.taps[k]->rows)
+            file_tap_rows(w, w->q->a.taps[k], last);
 }
 
 static void *writer_main(void *arg)

@@ -38,11 +38,13 @@ struct acq_frame {
 struct acq_tap {
     void (*begin)(void *ctx, const struct store_info *info, const double setpoint_um[3]);
     void (*frame)(void *ctx, const struct acq_frame *f);            /* camera thread */
-    size_t (*rows)(void *ctx, struct store_track *out, size_t max);  /* writer thread */
+    size_t (*rows)(void *ctx, struct store_track *out, size_t max);  /* writer thread, or NULL */
     int (*pending)(void *ctx);                     /* writer: frames offered, not yet rows */
     void (*end)(void *ctx);
     void *ctx;
 };
+
+#define ACQ_TAPS 4
 
 struct acq_args {
     char path[4096];
@@ -53,7 +55,8 @@ struct acq_args {
     int drop;                /* overflow: 1 drop (default), 0 block */
     double preview_hz;
     int ring_frames;
-    const struct acq_tap *tap; /* or NULL */
+    const struct acq_tap *taps[ACQ_TAPS]; /* the tracker's, the live image's */
+    int ntaps;
 };
 
 enum acq_msg_type {

@@ -255,6 +255,7 @@ static void cmd_calibrate(struct daemon *d, struct request *r)
     }
     p->extra = json_pack("{sf}", "max_residual_px", a.max_residual_px);
     cj->job.token = p->token;
+    instrument_camera_yield(&d->in); /* the live image lets go of the camera */
     d->in.camera_claimed = 1;
     log_info("calibration.run: a circle of %.3g um about (%.3f, %.3f) um, %d frames each", a.step_um,
              cj->centre[0], cj->centre[1], cj->frames);
@@ -509,6 +510,7 @@ static void start_focus(struct daemon *d, struct request *r, const struct calibr
                                             {0, 0, ci->sensor_width, ci->sensor_height}, 1,
                                             fmin(a->em_gain, ci->max_em_gain), FESLA_TRIGGER_SOFTWARE};
     f->phase = F_BEFORE;
+    instrument_camera_yield(&d->in); /* the live image lets go of the camera */
     d->in.camera_claimed = 1;
     if (film_job(d, f))
         focus_end(d, "internal", "out of memory");

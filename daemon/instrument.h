@@ -28,7 +28,18 @@ struct instrument {
     struct trail trail;                    /* written by the motion thread only */
     int camera_claimed;                    /* control thread: a motion job (calibration.run)
                                               films; no acquisition may start */
+    /* control thread: a background user of the camera (the live image, live.c) that lets go
+     * of it when an acquisition or calibration.run needs it; NULL if none */
+    void (*camera_yield)(void *ctx);
+    void *camera_yield_ctx;
 };
+
+/* Control thread, before using the camera: whoever watches it in the background lets go. */
+static inline void instrument_camera_yield(struct instrument *in)
+{
+    if (in->camera_yield)
+        in->camera_yield(in->camera_yield_ctx);
+}
 
 /* Load modules from plugin_dir and create every configured device; on failure everything
  * created so far is made safe and destroyed, and err names the section and the problem. */

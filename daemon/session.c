@@ -15,6 +15,7 @@
 #include "datapath.h"
 #include "feslad.h"
 #include "fesla-driver-util.h"
+#include "live_image.h"
 #include "log.h"
 #include "outline.h"
 
@@ -44,7 +45,8 @@ struct session {
     int64_t next_progress, last_bytes, last_t;
     double mb_s;
     struct job_listener listener; /* moves and cuts, for the timeline and the record */
-    const struct acq_tap *tap;     /* the tracker's, or NULL */
+    const struct acq_tap *taps[ACQ_TAPS]; /* offered every frame (the tracker, the live image) */
+    int ntaps;
     uint32_t cut_id;           /* the running cut whose row this run's file has, 0 if none */
     size_t cut_sent;           /* its trace rows sent to the writer so far */
 };
@@ -240,18 +242,20 @@ static int start_run(struct daemon *d, struct session *ss, const struct acq_args
                               a->cam.interval_s, a->cam.em_gain, frames_expected(a), deflate,
                               FESLA_VERSION, config, calib};
     struct acquisition *q = calloc(1, sizeof *q);
-    struct acq_args with_tap = *a;
-    with_tap.tap = ss->tap;
-    if (ss->tap)
-        ss->tap->begin(ss->tap->ctx, &info, d->snap.stage.target_um);
-    int rc = q ? acquisition_start(q, d->zctx, ACQ_EP, &d->in, &with_tap, &info, err, n) : -1;
+    struct acq_args with_taps = *a;
+    memcpy(with_taps.taps, ss->taps, sizeof ss->taps);
+    with_taps.ntaps = ss->ntaps;
+    for (int k = 0; k < ss->ntaps; k++)
+        ss->taps[k]->begin(ss->taps[k]->ctx, &info, d->snap.stage.target_um);
+    instrument_camera_yield(&d->in); /* the live image lets go of the camera */
+    int rc = q ? acquisition_start(q, d->zctx, ACQ_EP, &d->in, &with_taps, &info, err, n) : -1;
     if (!q)
         snprintf(err, n, "out of memory");
     free(config);
     free(calib);
     if (rc) {
-        if (ss->tap)
-            ss->tap->end(ss->tap->ctx);
+        for (int k = 0; k < ss->ntaps; k++)
+            ss->taps[k]->end(ss->taps[k]->ctx);
         free(q);
         return -1;
     }
@@ -349,8 +353,6 @@ static void publish_preview(struct daemon *d, const struct acq_msg *m)
 {
     size_t nb = (size_t)m->width * m->height * 2, k = 0;
     char *ev = malloc((nb + 2) / 3 * 4 + 256);
-    static const char T[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    const unsigned char *p = (const unsigned char *)m->pixels;
     if (!ev)
         return;
     k = (size_t)sprintf(ev,
@@ -359,13 +361,7 @@ static void publish_preview(struct daemon *d, const struct acq_msg *m)
                         "\"t\":%.6f,\"data\":\"",
                         (unsigned long long)m->index, m->t_camera_s, m->width, m->height, m->step,
                         (unsigned long long)bus_next_seq(&d->bus), wall_ns() * 1e-9);
-    for (size_t i = 0; i < nb; i += 3) {
-        unsigned v = p[i] << 16 | (i + 1 < nb ? p[i + 1] << 8 : 0) | (i + 2 < nb ? p[i + 2] : 0);
-        ev[k++] = T[v >> 18 & 63];
-        ev[k++] = T[v >> 12 & 63];
-        ev[k++] = i + 1 < nb ? T[v >> 6 & 63] : '=';
-        ev[k++] = i + 2 < nb ? T[v & 63] : '=';
-    }
+    k += base64_encode(m->pixels, nb, ev + k);
     memcpy(ev + k, "\"}", 3);
     bus_publish_text(&d->bus, "frame", ev, k + 2);
     free(ev);
@@ -391,8 +387,8 @@ static void finish(struct daemon *d, struct session *ss)
 {
     struct acquisition *q = ss->acq;
     acquisition_join(q);
-    if (q->a.tap)
-        q->a.tap->end(q->a.tap->ctx);
+    for (int k = 0; k < q->a.ntaps; k++)
+        q->a.taps[k]->end(q->a.taps[k]->ctx);
     on_writer(d, ss); /* the last previews */
     int failed = atomic_load(&q->failed);
     json_t *ev = progress(ss, failed ? "failed" : "done");
@@ -493,8 +489,8 @@ static void on_event(void *ctx, const char *topic, const json_t *ev, const char 
 {
     (void)ev;
     struct session *ss = ctx;
-    if (!ss->acq || !strcmp(topic, "frame"))
-        return;
+    if (!ss->acq || !strcmp(topic, "frame") || !strcmp(topic, "live"))
+        return; /* images: the file has the frames themselves */
     struct acq_msg *m = calloc(1, sizeof *m);
     if (!m)
         return;
@@ -657,11 +653,24 @@ static void job_finished(void *ctx, struct daemon *d, const struct job *j)
 
 /* ---- the subsystem ------------------------------------------------------------------------- */
 
-void session_set_tap(struct daemon *d, const struct acq_tap *tap)
+int session_add_tap(struct daemon *d, const struct acq_tap *tap)
 {
     struct session *ss = state(d);
-    if (ss)
-        ss->tap = tap;
+    if (!ss || ss->ntaps == ACQ_TAPS)
+        return -1;
+    ss->taps[ss->ntaps++] = tap;
+    return 0;
+}
+
+void session_remove_tap(struct daemon *d, const struct acq_tap *tap)
+{
+    struct session *ss = state(d);
+    for (int k = 0; ss && k < ss->ntaps; k++)
+        if (ss->taps[k] == tap) {
+            memmove(&ss->taps[k], &ss->taps[k + 1], (size_t)(ss->ntaps - k - 1) * sizeof *ss->taps);
+            ss->ntaps--;
+            return;
+        }
 }
 
 static void session_status(struct daemon *d, void *st, json_t *o)

@@ -188,7 +188,7 @@ static int tracker_start(struct daemon *d, void **st, char *err, size_t n)
         return -1;
     }
     daemon_watch(d, s->sock, -1, on_tracker, s);
-    session_set_tap(d, tracker_tap(s->t));
+    session_add_tap(d, tracker_tap(s->t));
     s->jobs = (struct job_listener){s, job_submitted, job_started, job_finished, NULL};
     jobs_listen(d, &s->jobs);
     *st = s;
@@ -198,7 +198,7 @@ static int tracker_start(struct daemon *d, void **st, char *err, size_t n)
 static void tracker_stop(struct daemon *d, void *st)
 {
     struct tracking *s = st;
-    session_set_tap(d, NULL);
+    session_remove_tap(d, tracker_tap(s->t));
     jobs_unlisten(d, &s->jobs);
     tracker_free(s->t, session_running(d));
     daemon_unwatch(d, s->sock, -1);
