@@ -12,7 +12,9 @@
  * refusal (not_tracked, weak_oscillation); a phase beyond timeout_s is trigger_timeout; a
  * motion thread that cannot start the wave on time fails the cut without firing (cut.c).
  * Afterwards the phase the delivery's middle really had is read from the fit made of the
- * frames before the first pulse. Control thread; it plugs into cuts.c through cuts.h.
+ * frames before the first pulse. A held cut is shown in status.triggers and announced by
+ * `trigger` events (waiting, with the phase's predicted moment and place; launched), so that a
+ * viewer can draw it. Control thread; it plugs into cuts.c through cuts.h.
  */
 #include "cuts.h"
 #include "feslad.h"
@@ -260,6 +262,23 @@ static int aim(struct daemon *d, struct trig *t, double after)
     return 0;
 }
 
+/* A held cut for status.triggers and the `trigger` events: where and when it will fire. */
+static json_t *trig_json(struct daemon *d, const struct trig *t)
+{
+    const struct pending *p = pending_find(&d->pending, t->token);
+    json_t *o = json_pack("{sIsssssfsosos[fff]}", "cut_id", (json_int_t)(p ? p->cut_id : 0), "state",
+                          t->launched ? "launched" : t->P ? "waiting" : "planning", "phase",
+                          t->phase_name, "phase_deg", t->phase_deg, "anchor",
+                          json_pack("[fff]", t->anchor[0], t->anchor[1], t->anchor[2]), "position_um",
+                          json_pack("[fff]", t->pos[0], t->pos[1], t->pos[2]), "deadline_in_s",
+                          t->deadline - now_s(), "period_s", t->period_s);
+    if (t->P) {
+        json_object_set_new(o, "t_phase", json_real(wall_from_mono((int64_t)(t->t_target * 1e9)) * 1e-9));
+        json_object_set_new(o, "phase_in_s", json_real(t->t_target - now_s()));
+    }
+    return o;
+}
+
 static int trig_schedule(struct daemon *d, void *h, struct prepared *P, json_t *facts)
 {
     struct trig *t = h;
@@ -270,7 +289,8 @@ static int trig_schedule(struct daemon *d, void *h, struct prepared *P, json_t *
     if (aim(d, t, fmax(earliest, t->t_target - 0.25 * t->period_s)))
         return 0; /* replied */
     double need = (t->start_at - fesla_now_ns()) * 1e-9 + P->n / P->opt.rate_hz + 0.05;
-    cuts_check_held(d, t->token, need); /* replies and drops the cut if it is not */
+    if (!cuts_check_held(d, t->token, need)) /* replies and drops the cut if it is not */
+        publish(d, "trigger", trig_json(d, t));
     return 0;
 }
 
@@ -319,6 +339,7 @@ static void follow(struct daemon *d, struct trig *t)
     log_debug("trigger: %s predicted in %.3f s; the wave starts at +%.3f s", t->phase_name,
               t->t_target - now * 1e-9, (t->start_at - now) * 1e-9);
     t->launched = 1;
+    publish(d, "trigger", trig_json(d, t));
     cuts_launch(d, t->token, t->P, t->facts, t->start_at, t->start_by);
     t->facts = NULL;
 }
@@ -338,6 +359,16 @@ static void trigger_tick(struct daemon *d, void *st)
         if (t->P && !t->launched && !t->dry)
             follow(d, t);
     }
+}
+
+static void trigger_status(struct daemon *d, void *st, json_t *o)
+{
+    struct triggers *s = st;
+    json_t *a = json_array();
+    for (int i = 0; i < HELD; i++)
+        if (s->t[i].used && !s->t[i].dry && pending_find(&d->pending, s->t[i].token))
+            json_array_append_new(a, trig_json(d, &s->t[i]));
+    json_object_set_new(o, "triggers", a);
 }
 
 static int trigger_start(struct daemon *d, void **st, char *err, size_t n)
@@ -367,6 +398,7 @@ static const struct subsystem trigger_subsystem = {
     .order = 45, /* after the cuts and the tracker, whose services it uses */
     .start = trigger_start,
     .tick = trigger_tick,
+    .status = trigger_status,
     .stop = trigger_stop,
 };
 FESLAD_SUBSYSTEM(trigger_subsystem)

@@ -98,7 +98,7 @@ def posterior_centrosome(drv):
     w = np.clip(win - np.median(img), 0, None)
     yy, xx = np.mgrid[max(0, j - 3):j + 4, max(0, i - 3):i + 4]
     ci, cj = (w * xx).sum() / w.sum(), (w * yy).sum() / w.sum()
-    return [g["roi"][0] + ci * g["per"], g["roi"][1] + cj * g["per"]]
+    return [g["o"][0] + ci * g["per"], g["o"][1] + cj * g["per"]]
 
 
 def red_pixels(drv):
@@ -135,7 +135,7 @@ STILL = "".join("[%s]\ndriver = sim\nworld = v\n" % s for s in ("stage", "shutte
 
 def test_a_users_session():
     with Daemon(STILL) as d, fesla.Client(d.command, d.events) as c:
-        v = View(d)
+        v = View(d, "--fps", "10")  # the least the bench promises: the sim camera lags on a loaded machine
         drv = browser()
         try:
             # record while the page watches; the page sees the same frames (live or previews)
@@ -143,6 +143,10 @@ def test_a_users_session():
             drv.get(v.url)
             first = wait_for(lambda: js(drv, "S.frame && S.frame.index"), what="a frame on the page")
             wait_for(lambda: js(drv, "S.frame.index") > first + 2, what="the image to update")
+            # live images at display resolution, here the acquisition's own frames
+            wait_for(lambda: js(drv, "S.frame.kind") == "live", what="live images on the page")
+            m = js(drv, "S.frame")
+            assert (m["width"], m["height"], m["bits"], m["source"]) == (512, 512, 16, "acquisition"), m
             drv.save_screenshot(os.path.join(ART, "1-loaded.png"))
             assert js(drv, "document.getElementById('ro-frame').textContent").startswith("#")
             assert "µm" in js(drv, "document.getElementById('ro-stage').textContent")
@@ -191,7 +195,8 @@ def test_a_users_session():
                 el.clear()
                 el.send_keys(val)
             click_sensor(drv, [256, 256])
-            wait_for(lambda: "pulses predicted" in js(drv, "document.getElementById('plan-info').textContent"), what="the plane's plan")
+            wait_for(lambda: "pulses predicted" in js(drv, "document.getElementById('plan-info').textContent"),
+                     timeout=90, what="the plane's plan")  # verified over the model's box: slow on a loaded machine
             drv.find_element("id", "btn-arm").click()
             wait_for(lambda: drv.find_element("id", "countdown").text.startswith("ARMED "), what="armed again")
             drv.find_element("id", "btn-fire").click()
@@ -234,6 +239,100 @@ def test_a_users_session():
         assert prof_b[far].max() < 0.25 * prof.max(), (np.round(prof_b, 1), prof.max())
         print("  darkening starts %.2f um from the click (arc radius 4.5 um); below it: %.0f %% of that"
               % (edge, 100 * prof_b[far].max() / prof.max()))
+
+
+# a fast twin embryo: the tracker fits its oscillation within seconds (as in test_trigger)
+FAST = "".join("[%s]\ndriver = sim\nworld = t\n" % s for s in ("stage", "shutter", "gate")) + \
+    "[camera]\ndriver = sim\nworld = t\ntwin_Vg = 2\ntwin_lambda = 0.1\ntwin_kappa = 0.32\n" \
+    "twin_gamma = 1900\ntwin_eta = 37.5\n"
+FAR = {"type": "arc", "center": [0, 0, 25], "radius": 4.5, "start_deg": -135, "span_deg": 90, "height": 2}
+
+
+def overlay_rgb(drv, x, y, r=16):
+    """The overlay's painted pixels (alpha > 100) within r of canvas point (x, y), as RGB."""
+    data = js(drv, """(() => { const o = document.getElementById('overlay'), d = o.getContext('2d')
+        .getImageData(0, 0, o.width, o.height).data, out = [];
+        for (let j = Math.max(0, %d - %d); j <= Math.min(o.height - 1, %d + %d); j++)
+          for (let i = Math.max(0, %d - %d); i <= Math.min(o.width - 1, %d + %d); i++) {
+            const k = 4 * (j * o.width + i); if (d[k + 3] > 100) out.push([d[k], d[k+1], d[k+2]]); }
+        return out; })()""" % (y, r, y, r, x, r, x, r))
+    return np.array(data, float).reshape(-1, 3)
+
+
+def spot_under_ring(drv):
+    """(the brightest smoothed spot within 8 px of the posterior's ring, the ring's sensor
+    pixel), read from the page's image when it shows the frame the ring was tracked in."""
+    snap = js(drv, """(() => { const p = S.drawn.tracks.find((t) => t.name === 'posterior');
+        return p ? {index: S.frame.index, frame: S.drawn.trackFrame, ring: p.pixel,
+                               px: Array.from(S.pixels), w: S.frame.width, h: S.frame.height} : null; })()""")
+    if not snap or snap["index"] != snap["frame"]:
+        return None
+    img = np.array(snap["px"], float).reshape(snap["h"], snap["w"])
+    k = np.ones(5) / 5
+    sm = np.apply_along_axis(lambda r: np.convolve(r, k, "same"), 1, img)
+    sm = np.apply_along_axis(lambda c: np.convolve(c, k, "same"), 0, sm)
+    g = js(drv, "geometry()")
+    yy, xx = np.mgrid[0:snap["h"], 0:snap["w"]]
+    u, v = g["o"][0] + xx * g["per"], g["o"][1] + yy * g["per"]
+    near = np.hypot(u - snap["ring"][0], v - snap["ring"][1]) <= 8
+    j, i = np.unravel_index(np.argmax(np.where(near, sm, -np.inf)), sm.shape)
+    assert sm[j, i] > np.median(sm) + 5 * sm.std() / 4, "a bright spot under the ring"
+    return (u[j, i], v[j, i]), snap["ring"]
+
+
+def has_colour(rgb, hex_colour, tol=40):
+    want = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)], float)
+    return bool(len(rgb)) and bool(np.any(np.abs(rgb - want).max(axis=1) < tol))
+
+
+def test_live_tracks_and_triggers():
+    with Daemon(FAST) as d, fesla.Client(d.command, d.events) as c:
+        v = View(d)
+        drv = browser()
+        try:
+            # nothing records: the live image comes from the camera itself, at display size
+            drv.get(v.url)
+            wait_for(lambda: js(drv, "S.frame && S.frame.kind") == "live", what="a live image")
+            first = js(drv, "S.frame.index")
+            wait_for(lambda: js(drv, "S.frame.index") > first + 3, what="live images to update")
+            m = js(drv, "S.frame")
+            assert (m["width"], m["height"], m["source"]) == (512, 512, "camera"), m
+            assert c.status()["acquisition"] is None and c.status()["live"]["source"] == "camera"
+            drv.save_screenshot(os.path.join(ART, "7-live-alone.png"))
+            # recording: the tracker's centrosomes are drawn where the image shows them
+            c.acquire_start("view/track.h5", duration_s=120, interval_s=0.05, exposure_ms=30)
+            drawn = wait_for(lambda: {t["name"]: t for t in js(drv, "S.drawn.tracks")}.get("posterior") and
+                             js(drv, "S.drawn.tracks"), what="the tracked centrosomes on the overlay")
+            post = next(t for t in drawn if t["name"] == "posterior")
+            assert has_colour(overlay_rgb(drv, post["x"], post["y"], 12), "#4cc9f0"), "the posterior's ring is painted"
+            # the ring sits on the centrosome the page's own image shows (the same frame)
+            spot, ring = wait_for(lambda: spot_under_ring(drv), what="an image of the tracked frame")
+            assert np.hypot(spot[0] - ring[0], spot[1] - ring[1]) < 2.5, (spot, ring)
+            wait_for(lambda: js(drv, "!!(S.track && S.track.ev.oscillation && S.track.ev.oscillation.valid)"),
+                     timeout=60, what="a valid oscillation fit")
+            drv.save_screenshot(os.path.join(ART, "8-tracked.png"))
+            # a cut at T_m from the page: pending (a dashed ring where the centrosome will be), then fired
+            from selenium.webdriver.support.ui import Select
+            Select(drv.find_element("id", "pat-type")).select_by_value("file")
+            drv.execute_script("S.fileParts = arguments[0];", FAR)
+            Select(drv.find_element("id", "pat-trigger")).select_by_value("T_m")
+            c.arm(60)
+            drv.find_element("id", "btn-fire").click()
+            pend = wait_for(lambda: [t for t in js(drv, "S.drawn.triggers") if not t["fired"]], timeout=60,
+                            what=lambda: "a pending trigger on the overlay (log: %r)" % drv.find_element("id", "log").text)
+            assert "T_m" in pend[0]["label"], pend
+            assert has_colour(overlay_rgb(drv, pend[0]["x"], pend[0]["y"], 16), "#e040fb"), "the pending ring is painted"
+            drv.save_screenshot(os.path.join(ART, "9-trigger-pending.png"))
+            fired = wait_for(lambda: [t for t in js(drv, "S.drawn.triggers") if t["fired"]], timeout=60,
+                             what=lambda: "the fired trigger (banner: %r)" % drv.find_element("id", "banner").text)
+            assert fired[0]["cut_id"] == pend[0]["cut_id"] and "fired at T_m" in fired[0]["label"], fired
+            assert has_colour(overlay_rgb(drv, fired[0]["x"], fired[0]["y"], 10), "#e040fb"), "the fired cross is painted"
+            assert not [t for t in js(drv, "S.drawn.triggers") if not t["fired"]], "no longer pending"
+            drv.save_screenshot(os.path.join(ART, "10-trigger-fired.png"))
+            c.acquire_stop(timeout=60)
+        finally:
+            drv.quit()
+            v.close()
 
 
 def test_the_page_and_its_refusals():
@@ -297,4 +396,5 @@ def test_curve_needs_an_operator_key():
 
 
 if __name__ == "__main__":
-    run_tests([test_the_page_and_its_refusals, test_curve_needs_an_operator_key, test_a_users_session])
+    run_tests([test_the_page_and_its_refusals, test_curve_needs_an_operator_key, test_a_users_session,
+               test_live_tracks_and_triggers])

@@ -1,17 +1,19 @@
 /* view.js — the page of fesla-view: the live image, placing a cut, arming, firing, aborting.
  *
  * Everything goes through fesla-view's /api (which forwards to feslad's documented API):
- * frames by long poll (raw uint16 little-endian pixels, metadata in a header), events by long
+ * frames by long poll (raw uint16 little-endian or uint8 pixels, metadata in a header), events by long
  * poll, commands by POST. Pixel <-> sample: the daemon's own calibration (config.get), with the
  * daemon's map (daemon/calibration.c) inverted exactly as fesla.draw.sample_to_pixel does; when
  * the daemon's plan reply carries `pixels`, those are drawn instead. Sensor pixel (u, v) of
- * image pixel (i, j): u = roi_x + i * step * binning (pixel centres at whole numbers).
+ * image pixel (i, j): u = pixel0_u + i * step * binning (pixel centres at whole numbers; live
+ * images say pixel0, the centre of their binned first pixel; previews start at the ROI's corner).
  */
 "use strict";
 
 const token = new URLSearchParams(location.hash.slice(1)).get("token") || sessionStorage.getItem("fesla-token") || "";
 sessionStorage.setItem("fesla-token", token);
-const COLORS = { pulses: "#d62728", anchor: "#ffffff", keep_out: "#ff7f0e", done: "#ffd166", track: "#4cc9f0" };
+const COLORS = { pulses: "#d62728", anchor: "#ffffff", keep_out: "#ff7f0e", done: "#ffd166", track: "#4cc9f0",
+  anterior: "#90e0ef", trigger: "#e040fb" };
 const $ = (id) => document.getElementById(id);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
@@ -23,7 +25,12 @@ const S = {
   lastCut: null,       // {id, px} of the last fired cut's planned outline
   fileParts: null,     // a pattern from a file
   cuts: new Map(), cutFrames: new Map(), running: null,
-  armedUntil: 0, fps: 0, frameTimes: [], tracks: new Map(),
+  armedUntil: 0, fps: 0, frameTimes: [],
+  track: null,         // the tracker's last `track` event, and when it came (performance.now())
+  trackByFrame: new Map(), // frame index -> its `track` event (the last 64): rings on the image they were found in
+  triggers: new Map(), // cut_id -> a phase-triggered cut still to fire (`trigger` events)
+  fired: new Map(),    // cut_id -> {anchor, trigger, at}: triggered cuts that fired, shown a while
+  drawn: { tracks: [], triggers: [] }, // what the overlay last drew, in canvas pixels (for tests)
 };
 
 async function api(path, opts = {}) {
@@ -130,19 +137,38 @@ function sampleToPixel(cal, anchor, stage, pts) {
   });
 }
 
+/* The calibration a plan was made with: R = diag(signs) Rz(angle), so another embryo angle
+ * (the cut's anchor.angle_deg) is the configured R turned by the difference about z. */
+function calibrationFor(angle) {
+  const cal = S.info.calibration, a0 = cal.embryo_angle_deg || 0;
+  if (angle === undefined || angle === null || angle === a0) return cal;
+  const t = ((angle - a0) * Math.PI) / 180, c = Math.cos(t), s = Math.sin(t), R = cal.R;
+  const Rz = [c, -s, 0, s, c, 0, 0, 0, 1], out = [];
+  for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) out.push(R[3 * i] * Rz[j] + R[3 * i + 1] * Rz[3 + j] + R[3 * i + 2] * Rz[6 + j]);
+  return Object.assign({}, cal, { R: out, embryo_angle_deg: angle });
+}
+
+/* The anchor a cut or plan sends: the click, with the embryo's angle if one is given. */
+function anchorArg(withPixel) {
+  const a = withPixel ? { pixel: S.anchor } : {}, v = $("pat-angle").value.trim();
+  if (v !== "") a.angle_deg = Number(v);
+  return a;
+}
+
 function geometry() {
   const m = S.frame, c = $("image");
   if (!m) return null;
   const roi = m.roi || [0, 0, m.width * m.step, m.height * m.step], bin = m.binning || 1;
-  return { sx: c.width / m.width, sy: c.height / m.height, roi, per: m.step * bin, w: m.width, h: m.height };
+  const o = m.pixel0 || [roi[0], roi[1]];
+  return { sx: c.width / m.width, sy: c.height / m.height, roi, o, per: m.step * bin, w: m.width, h: m.height };
 }
 
 function sensorToCanvas(g, uv) {
-  return [((uv[0] - g.roi[0]) / g.per + 0.5) * g.sx, ((uv[1] - g.roi[1]) / g.per + 0.5) * g.sy];
+  return [((uv[0] - g.o[0]) / g.per + 0.5) * g.sx, ((uv[1] - g.o[1]) / g.per + 0.5) * g.sy];
 }
 
 function canvasToSensor(g, x, y) {
-  return [g.roi[0] + (x / g.sx - 0.5) * g.per, g.roi[1] + (y / g.sy - 0.5) * g.per];
+  return [g.o[0] + (x / g.sx - 0.5) * g.per, g.o[1] + (y / g.sy - 0.5) * g.per];
 }
 
 function stageNow() {
@@ -161,7 +187,7 @@ async function frameLoop() {
         const meta = JSON.parse(r.headers.get("X-Frame"));
         const buf = await r.arrayBuffer();
         after = meta.seq_view;
-        showFrame(meta, new Uint16Array(buf));
+        showFrame(meta, counts(meta, buf));
       } else if (r.status === 403) {
         banner("fesla-view refused this page: open the address fesla-view printed (it carries the token)");
         await sleep(2000);
@@ -170,6 +196,14 @@ async function frameLoop() {
       await sleep(500);
     }
   }
+}
+
+/* The pixels as camera counts: 16-bit images are; an 8-bit one maps 0..255 onto lo..hi. */
+function counts(meta, buf) {
+  if (meta.bits !== 8) return new Uint16Array(buf);
+  const b = new Uint8Array(buf), out = new Uint16Array(b.length), k = (meta.hi - meta.lo) / 255;
+  for (let i = 0; i < b.length; i++) out[i] = Math.round(meta.lo + b[i] * k);
+  return out;
 }
 
 function percentile(hist, total, q) {
@@ -192,7 +226,8 @@ function showFrame(meta, px) {
   }
   let lo = Number($("ct-min").value), hi = Number($("ct-max").value);
   if ($("ct-auto").checked) {
-    const hist = new Uint32Array(65536);
+    const hist = S.hist || (S.hist = new Uint32Array(65536)); // kept: no 256 kB per frame
+    hist.fill(0);
     for (let i = 0; i < px.length; i++) hist[px[i]]++;
     lo = percentile(hist, px.length, 0.005);
     hi = Math.max(lo + 1, percentile(hist, px.length, 0.998));
@@ -206,22 +241,28 @@ function showFrame(meta, px) {
     S.gray.width = w;
     S.gray.height = h;
   }
-  const g = S.gray.getContext("2d"), img = g.createImageData(w, h), d = img.data, k = 255 / Math.max(1, hi - lo);
-  for (let i = 0; i < px.length; i++) {
-    const v = Math.max(0, Math.min(255, (px[i] - lo) * k)), j = 4 * i;
-    d[j] = d[j + 1] = d[j + 2] = v;
-    d[j + 3] = 255;
+  const g = S.gray.getContext("2d");
+  if (!S.img || S.img.width !== w || S.img.height !== h) S.img = g.createImageData(w, h);
+  // counts -> grey through a table, one 32-bit store per pixel (opaque, r = g = b)
+  const lut = S.lut || (S.lut = new Uint32Array(65536)), k = 255 / Math.max(1, hi - lo);
+  if (S.lutLo !== lo || S.lutHi !== hi) {
+    for (let v = 0; v < 65536; v++) lut[v] = 0xff000000 | (0x010101 * Math.max(0, Math.min(255, Math.round((v - lo) * k))));
+    S.lutLo = lo, S.lutHi = hi;
   }
-  g.putImageData(img, 0, 0);
+  const d32 = new Uint32Array(S.img.data.buffer);
+  for (let i = 0; i < px.length; i++) d32[i] = lut[px[i]];
+  g.putImageData(S.img, 0, 0);
   const c = $("image").getContext("2d");
   c.imageSmoothingEnabled = false;
   c.drawImage(S.gray, 0, 0, $("image").width, $("image").height);
   $("ro-frame").textContent = "#" + meta.index;
-  const t = meta.t_host || meta.t;
+  const t = meta.t_frame || meta.t_host || meta.t;
   $("ro-time").textContent = `t ${meta.t_camera_s.toFixed(2)} s` + (t ? ` (${new Date(t * 1000).toLocaleTimeString()})` : "");
   const st = meta.stage || (S.status && [S.status.stage.x, S.status.stage.y, S.status.stage.z]);
   $("ro-stage").textContent = st ? st.map((v) => v.toFixed(2)).join(", ") + " µm" : "–";
-  $("ro-fps").textContent = `${S.fps.toFixed(1)} fps, ${w}×${h}` + (meta.step > 1 ? ` (every ${meta.step}th pixel)` : "");
+  const how = meta.kind === "live" ? (meta.step > 1 ? `, binned ${meta.step}×${meta.step}` : "") + `, ${meta.bits} bit, ${meta.source === "acquisition" ? "from the acquisition" : "live"}`
+    : (meta.step > 1 ? ` (every ${meta.step}th pixel)` : "") + ", acquisition preview";
+  $("ro-fps").textContent = `${S.fps.toFixed(1)} fps, ${w}×${h}` + how;
   if (first) replan();
   drawOverlay();
 }
@@ -256,15 +297,77 @@ function drawOverlay() {
     c.moveTo(x, y - 8); c.lineTo(x, y - 3); c.moveTo(x, y + 3); c.lineTo(x, y + 8);
     c.stroke();
   }
-  for (const [name, tr] of S.tracks) {
-    if (!tr.pixel) continue;
-    const [x, y] = sensorToCanvas(g, tr.pixel);
-    c.strokeStyle = COLORS.track;
+  drawTracks(c, g);
+  drawTriggers(c, g);
+}
+
+/* The tracker's centrosomes in its last frame (not older than 2 s), with the posterior's
+ * oscillation phase once the fit is valid. */
+function drawTracks(c, g) {
+  S.drawn.tracks = [];
+  const latest = S.track && performance.now() - S.track.at < 2000 ? S.track.ev : null;
+  const ev = (latest && S.frame && S.trackByFrame.get(S.frame.index)) || latest; // the shown frame's, if tracked
+  S.drawn.trackFrame = ev ? ev.frame : null;
+  if (!ev) return;
+  const osc = ev.oscillation || {};
+  for (const [name, color] of [["posterior", COLORS.track], ["anterior", COLORS.anterior]]) {
+    const p = ev[name];
+    if (!p || !p.found || !p.pixel || p.pixel[0] === null) continue;
+    const [x, y] = sensorToCanvas(g, p.pixel);
+    c.strokeStyle = color;
+    c.lineWidth = 2;
     c.beginPath();
-    c.arc(x, y, 7, 0, 2 * Math.PI);
+    c.arc(x, y, 9, 0, 2 * Math.PI);
     c.stroke();
-    c.fillStyle = COLORS.track;
-    c.fillText(name + (tr.phase_deg !== undefined ? ` φ ${tr.phase_deg.toFixed(0)}°` : ""), x + 9, y - 9);
+    c.fillStyle = color;
+    const phase = name === "posterior" && osc.valid && osc.phase_deg !== null ? ` φ ${osc.phase_deg.toFixed(0)}°` : "";
+    c.fillText(name + phase, x + 11, y - 11);
+    S.drawn.tracks.push({ name, x, y, pixel: p.pixel });
+  }
+}
+
+/* Phase-triggered cuts: still to fire (a dashed ring where the centrosome will be, and when),
+ * and fired (a cross where they were anchored, for 10 s). Anchors are stage setpoints: the
+ * point they put under the focus is drawn with the stage where it is now. */
+function drawTriggers(c, g) {
+  S.drawn.triggers = [];
+  const stage = stageNow(), now = performance.now();
+  if (!stage) return;
+  const mark = (id, anchor, label, fired) => {
+    const [uv] = sampleToPixel(S.info.calibration, anchor, stage, [[0, 0, 0]]);
+    const [x, y] = sensorToCanvas(g, uv);
+    c.strokeStyle = c.fillStyle = COLORS.trigger;
+    c.lineWidth = 2;
+    c.beginPath();
+    if (fired) {
+      c.moveTo(x - 7, y - 7); c.lineTo(x + 7, y + 7); c.moveTo(x + 7, y - 7); c.lineTo(x - 7, y + 7);
+    } else {
+      c.setLineDash([4, 3]);
+      c.arc(x, y, 14, 0, 2 * Math.PI);
+    }
+    c.stroke();
+    c.setLineDash([]);
+    c.fillText(label, x + 16, y + 18);
+    S.drawn.triggers.push({ cut_id: id, x, y, fired, label });
+  };
+  for (const [id, t] of S.triggers) {
+    const left = t.phase_in_s !== undefined ? t.phase_in_s - (now - t.at) / 1000 : null;
+    mark(id, t.anchor, `cut ${id} at ${t.phase}` + (left !== null ? (left > 0 ? ` in ${left.toFixed(1)} s` : " now") : ", planning"), false);
+  }
+  for (const [id, f] of S.fired) {
+    if (now - f.at > 10000) { S.fired.delete(id); continue; }
+    const e = f.trigger.phase_error_deg;
+    mark(id, f.anchor, `cut ${id} fired at ${f.trigger.phase}` + (e !== undefined ? ` (${e >= 0 ? "+" : ""}${e.toFixed(1)}°)` : ""), true);
+  }
+}
+
+/* A `cut` event: a triggered one that ended is no longer pending; if it fired, it is marked. */
+function triggerEnded(ev) {
+  if (ev.status === "running") return;
+  S.triggers.delete(ev.cut_id);
+  if (ev.trigger && ev.pulses > 0) {
+    S.fired.set(ev.cut_id, { anchor: ev.anchor, trigger: ev.trigger, at: performance.now() });
+    log(`cut ${ev.cut_id} fired at ${ev.trigger.phase}: phase error ${(ev.trigger.phase_error_deg || 0).toFixed(1)}°, ${ev.pulses} pulses`);
   }
 }
 
@@ -297,7 +400,7 @@ async function replan() {
     return;
   }
   const seq = ++planSeq, stage = stageNow();
-  const r = await cmd("plan", { pattern: p, anchor: { pixel: S.anchor }, detail: true });
+  const r = await cmd("plan", { pattern: p, anchor: anchorArg(true), detail: true });
   if (seq !== planSeq) return; // a newer placement
   if (!r.ok) {
     S.planned = null;
@@ -307,7 +410,7 @@ async function replan() {
   }
   const res = r.result;
   S.plan = { pattern: p, result: res };
-  S.planned = res.pixels ? res.pixels.pulses : sampleToPixel(S.info.calibration, res.anchor, stage || res.anchor, res.pulse_positions || []);
+  S.planned = res.pixels ? res.pixels.pulses : sampleToPixel(calibrationFor(res.embryo_angle_deg), res.anchor, stage || res.anchor, res.pulse_positions || []);
   const pr = res.predicted || {};
   $("plan-info").textContent = `at pixel ${S.anchor.map((v) => v.toFixed(1)).join(", ")}: ${res.pulses} pulses predicted, ` +
     `${(1e3 * res.duration_s).toFixed(1)} ms, p99 ${(pr.err_p99_um || 0).toFixed(3)} µm, coverage ${(100 * (pr.coverage || 0)).toFixed(2)} %`;
@@ -333,16 +436,18 @@ async function arm() {
 }
 
 async function fire() {
-  if (!S.anchor) return banner("Fire refused: place the cut first (click the image)");
+  const trig = $("pat-trigger").value;
+  // a phase-triggered cut is anchored on the tracked posterior centrosome, where it will be
+  if (!S.anchor && !trig) return banner("Fire refused: place the cut first (click the image)");
   let p;
   try {
     p = pattern();
   } catch (e) {
     return banner("Fire refused: " + e.message);
   }
-  const args = { pattern: p, anchor: { pixel: S.anchor }, wait: true };
-  const trig = $("pat-trigger").value;
+  const args = { pattern: p, anchor: anchorArg(!trig), wait: true };
   if (trig) args.trigger = { phase: trig, target: "posterior", timeout_s: 20 };
+  if (trig && args.anchor.angle_deg === undefined) delete args.anchor;
   $("btn-fire").disabled = true;
   const px = S.planned;
   const r = await cmd("cut", args);
@@ -432,7 +537,8 @@ async function statusLoop() {
       $("acq-info").textContent = a ? `${a.path}: ${a.frames} frames, ${a.drops} dropped, ${a.mb_s.toFixed(1)} MB/s, ${a.elapsed_s.toFixed(1)} s` : "not recording";
       if (a && S.acqExpected) $("acq-progress").value = a.frames / S.acqExpected;
       const lv = s.live;
-      pill("st-live", lv ? `live ${lv.fps} fps` : S.info && S.info.live && S.info.live.available === false ? "live: not in this feslad" : "live off", lv ? "ok" : "");
+      if (s.triggers) S.triggers = new Map(s.triggers.map((t) => [t.cut_id, Object.assign({ at: performance.now() }, t)]));
+      pill("st-live", lv ? `live ${lv.width}×${lv.height}, ≤ ${lv.fps} fps, ${lv.source}` : S.info && S.info.live && S.info.live.available === false ? "live: not in this feslad" : "live off", lv ? "ok" : "");
       const now = stageNow();
       if (S.anchor && before && now && before.some((v, i) => Math.abs(v - now[i]) > 1e-3)) replan();
     } else {
@@ -468,12 +574,18 @@ async function eventLoop() {
       for (const e of await r.json()) {
         after = e.seq;
         const ev = e.event;
-        if (e.topic === "cut") addCut(ev);
+        if (e.topic === "cut") { addCut(ev); triggerEnded(ev); drawOverlay(); }
         else if (e.topic === "acquire" && ev.cut_id !== undefined) cutFiled(ev);
         else if (e.topic === "acquire" && ev.state !== "running") log(`acquisition ${ev.state}: ${ev.path || ""} ${ev.reason || ""}`);
         else if (e.topic === "fault" && ev.active) banner(`FAULT ${ev.code}: ${ev.message}`);
         else if (e.topic === "calibration" && ev.calibration) useCalibration(ev.calibration);
-        else if (e.topic === "track") S.tracks.set(ev.target || ev.name || "centrosome", ev);
+        else if (e.topic === "track") {
+          S.track = { ev, at: performance.now() };
+          S.trackByFrame.set(ev.frame, ev);
+          if (S.trackByFrame.size > 64) S.trackByFrame.delete(S.trackByFrame.keys().next().value);
+        }
+        else if (e.topic === "trigger") { S.triggers.set(ev.cut_id, Object.assign({ at: performance.now() }, ev)); log(`cut ${ev.cut_id}: ${ev.state} for ${ev.phase}`); drawOverlay(); }
+        else if (e.topic === "live.state") log(`live images ${ev.state}${ev.reason ? ": " + ev.reason : ""}`);
         else if (e.topic === "protocol") log(`protocol ${ev.state} ${ev.step || ""} ${ev.kind || ""}`);
         else if (e.topic === "log" && ev.level !== "debug") log(ev.message);
       }
@@ -494,6 +606,7 @@ async function start() {
   showParams();
   $("pat-type").addEventListener("change", () => { showParams(); replan(); });
   $("pat-rot").addEventListener("change", replan);
+  $("pat-angle").addEventListener("change", replan);
   $("pat-file").addEventListener("change", async (ev) => {
     try {
       S.fileParts = JSON.parse(await ev.target.files[0].text());
