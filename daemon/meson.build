@@ -47,6 +47,7 @@ feslad_core_src = files(
   'track_spot.c',
   'track_osc.c',
   'protocol.c',
+  'protocol_params.c',
   'acquire.c',
   'store_hdf5.c',
   'store_tiff.c',

@@ -17,11 +17,13 @@
  * first error is reported with the step's path (`steps[2].cut.pattern.radius`). A dry run
  * stops there and returns the timeline. Arming: a protocol arms for each cut's planned
  * duration plus a second, right before it, and disarms after it; running a protocol with
- * cuts is the operator's consent to them.
+ * cuts is the operator's consent to them. Parameters (protocol.run's `params`, the protocol's
+ * declared defaults) and file-name templates are expanded first (protocol_params.h).
  */
 #include "cuts.h"
 #include "feslad.h"
 #include "datapath.h"
+#include "protocol_params.h"
 #include "session.h"
 
 #include "log.h"
@@ -654,9 +656,31 @@ static struct proto *parse_protocol(struct daemon *d, const struct request *r, j
     return p;
 }
 
+/* Would acquire.start with these arguments find its file taken? (Its own dry run says.) */
+static int path_taken(void *ctx, json_t *args)
+{
+    struct capture cap = {NULL, 0};
+    struct request q = {0};
+    q.capture = &cap;
+    q.dry = 1;
+    q.role = ROLE_OPERATOR;
+    q.received_ns = fesla_now_ns();
+    q.cmd = "acquire.start";
+    q.root = json_pack("{sO}", "args", args);
+    q.args = json_object_get(q.root, "args");
+    api_dispatch(ctx, &q);
+    json_decref(q.root);
+    json_t *e = json_object_get(cap.reply, "error");
+    const char *field = json_string_value(json_object_get(e, "field"));
+    const char *msg = json_string_value(json_object_get(e, "message"));
+    int taken = field && !strcmp(field, "path") && msg && strstr(msg, "exists");
+    json_decref(cap.reply);
+    return taken;
+}
+
 static void cmd_protocol_run(struct daemon *d, struct request *r)
 {
-    static const char *const known[] = {"protocol", "path", "dry_run", "wait", NULL};
+    static const char *const known[] = {"protocol", "path", "params", "dry_run", "wait", NULL};
     int dry = 0, wait = 0;
     if (arg_known(r, known) || arg_bool(r, "dry_run", &dry) < 0 || arg_bool(r, "wait", &wait) < 0)
         return;
@@ -669,8 +693,14 @@ static void cmd_protocol_run(struct daemon *d, struct request *r)
     json_t *loaded = NULL;
     if (!doc && json_is_string(path) && !(doc = loaded = load_file(d, r, path)))
         return;
+    json_t *params = json_object_get(r->args, "params"), *expanded = NULL;
+    if (json_is_object(doc) && !(doc = expanded = protocol_expand(r, doc, params, path_taken, d))) {
+        json_decref(loaded);
+        return;
+    }
     struct proto *p = parse_protocol(d, r, doc);
     json_decref(loaded);
+    json_decref(expanded);
     if (!p)
         return;
     p->dry = dry;
