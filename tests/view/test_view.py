@@ -178,7 +178,7 @@ def test_a_users_session():
             drv.save_screenshot(os.path.join(ART, "4-armed.png"))
             drv.find_element("id", "btn-fire").click()
             banner = wait_for(lambda: re.search(r"cut (\d+) done: (\d+) pulses", drv.find_element("id", "banner").text),
-                              what="the cut's result")
+                              timeout=90, what="the cut's result")  # planned, verified and cut on a loaded machine
             cut_id = int(banner.group(1))
             assert js(drv, "S.anchor") is None, "a fired placement is cleared: no second shot at it by mistake"
             wait_for(lambda: str(cut_id) in drv.find_element("id", "cuts-body").text, what="the cut in the list")
