@@ -83,9 +83,11 @@ static void *open_socket(struct daemon *d, int type, const char *ep, char *err, 
         return NULL;
     void *s = zmq_socket(d->zctx, type);
     int linger = 0, hwm = 1000, one = 1;
-    /* libzmq drops a peer whose message is larger than this, without a word; everything below
-     * it gets a reply, bad_request past [daemon] max_request_bytes (at most 64 MiB) */
-    int64_t maxmsg = (int64_t)1 << 30;
+    /* libzmq reads a message's length before it allocates, and drops a peer whose message is
+     * larger than this without a word. The daemon runs under mlockall, so whatever libzmq
+     * accepts is locked into RAM: twice [daemon] max_request_bytes, so a request a little too
+     * large still gets its bad_request reply and a huge one costs no memory at all. */
+    int64_t maxmsg = 2 * d->cfg.daemon.max_request_bytes;
     zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
     zmq_setsockopt(s, ZMQ_SNDHWM, &hwm, sizeof hwm);
     zmq_setsockopt(s, ZMQ_MAXMSGSIZE, &maxmsg, sizeof maxmsg);

@@ -138,12 +138,13 @@ def test_a_model_fifo_or_device_is_refused_not_waited_on():
 
 
 def test_every_request_gets_a_bounded_reply():
-    """Over the real socket: a request past 64 MiB, a NUL in a string and a value cut inside a
-    UTF-8 character each get an error naming what is wrong, and the daemon goes on."""
+    """Over the real socket: a request past max_request_bytes (262144 by default), a NUL in a
+    string and a value cut inside a UTF-8 character each get an error naming what is wrong,
+    and the daemon goes on."""
     with Daemon() as d:
-        big = b'{"id": 9, "cmd": "status", "args": {"x": "' + b"a" * (65 << 20) + b'"}}'
+        big = b'{"id": 9, "cmd": "status", "args": {"x": "' + b"a" * 300000 + b'"}}'
         d.send_raw([big])
-        r = d.recv(timeout=120)
+        r = d.recv(timeout=60)
         assert not r["ok"] and r["error"]["code"] == "bad_request", r
         assert "exceeds the limit" in r["error"]["message"] and len(json.dumps(r)) < 2000, r
         d.send_raw([b'{"id": 10, "cmd": "status", "args": {"path": "a\\u0000b"}}'])
@@ -155,6 +156,32 @@ def test_every_request_gets_a_bounded_reply():
         assert r["error"]["field"] == "seconds" and "\u00e9" * 30 in r["error"]["message"], r
         assert "not printable" not in r["error"]["message"], r
         assert d.ok("status")["state"] == "idle"
+
+
+def peak_rss_kib(pid):
+    with open("/proc/%d/status" % pid) as f:
+        return int(re.search(r"^VmHWM:\s+(\d+) kB", f.read(), re.M).group(1))
+
+
+def test_a_huge_request_costs_no_memory():
+    """A message past twice max_request_bytes is dropped by libzmq as its length arrives, before
+    anything is allocated (the daemon runs under mlockall): its peak RSS does not grow by the
+    message's size, and the daemon goes on answering, on another socket and on a new one."""
+    with Daemon() as d:
+        assert d.ok("status")["state"] == "idle"
+        before = peak_rss_kib(d.proc.pid)
+        huge = d.dealer()
+        d.send_raw([b'{"id": 1, "cmd": "status", "args": {"x": "' + b"a" * (96 << 20) + b'"}}'], huge)
+        replied = huge.poll(3000)
+        assert d.ok("status")["state"] == "idle"
+        fresh = d.dealer()
+        r = d.request("hello", sock=fresh)
+        assert r["ok"], r
+        grew = peak_rss_kib(d.proc.pid) - before
+        assert grew < 32 << 10, "peak RSS grew by %d KiB for a dropped 96 MiB message" % grew
+        assert not replied, "a reply to a message libzmq should have dropped"
+        huge.close()
+        fresh.close()
 
 
 def test_version_help_and_usage():
@@ -200,4 +227,5 @@ def test_one_daemon_per_endpoint():
 if __name__ == "__main__":
     run_tests([test_good_config, test_bad_configs_name_the_key,
                test_a_model_fifo_or_device_is_refused_not_waited_on, test_version_help_and_usage,
-               test_one_daemon_per_endpoint, test_every_request_gets_a_bounded_reply])
+               test_one_daemon_per_endpoint, test_every_request_gets_a_bounded_reply,
+               test_a_huge_request_costs_no_memory])

@@ -1,6 +1,6 @@
 """test_api — the ZeroMQ API v1 of a real feslad --sim, driven over its real sockets.
 
-Every command, every error code, hostile input (garbage, 1 MiB, wrong framing, unknown
+Every command, every error code, hostile input (garbage, 400 KB, wrong framing, unknown
 members), REQ and DEALER clients, the event stream's seq and t, a subscriber that never reads,
 and 20 clients at once. Each test starts its own daemon on temporary ipc:// endpoints and
 checks that it shuts down cleanly (exit 0) afterwards.
@@ -94,11 +94,12 @@ def test_every_error_code():
 
 def test_hostile_messages():
     with Daemon() as d:
-        big = b'{"id": 1, "cmd": "status", "args": {"x": "' + b"a" * (1 << 20) + b'"}}'
+        # past max_request_bytes (256 KiB) and within twice it, where libzmq drops the peer
+        big = b'{"id": 1, "cmd": "status", "args": {"x": "' + b"a" * 400000 + b'"}}'
         d.sock.send(big)
         r = d.recv()
         assert r["error"]["code"] == "bad_request" and "exceeds" in r["error"]["message"], r
-        d.sock.send(os.urandom(1 << 20))
+        d.sock.send(os.urandom(400000))
         assert d.recv()["error"]["code"] == "bad_request"
         for junk in (b"", b"\x00\xff\xfe", b'{"cmd": "status", "id": "\\ud800"}', b"{" * 100000,
                      b'"just a string"', b"null"):
