@@ -120,6 +120,9 @@ static int measure(struct motion_ctx *c, struct calibrate_job *cj, float **imgs)
     struct job *j = &cj->job;
     for (int i = 1; i <= CAL_POINTS + 1; i++) {
         double d[2];
+        char why[96];
+        if (register_check_size(cj->width, cj->height, why, sizeof why))
+            return job_error(j, "device_error", "camera: %s", why), -1;
         if (register_shift(imgs[0], imgs[i], cj->width, cj->height, d))
             return job_error(j, "internal", "out of memory registering images"), -1;
         if (i <= CAL_POINTS)

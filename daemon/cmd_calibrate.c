@@ -174,6 +174,10 @@ static int refuse(struct daemon *d, struct request *r, double step, int burn)
         return reply_error(r, "busy", NULL, "calibration.run: a focus burn is under way"), -1;
     if (session_running(d) || d->in.camera_claimed)
         return reply_error(r, "busy", NULL, "calibration.run: the camera is recording (acquire.stop first)"), -1;
+    char why[96];
+    const struct fesla_camera_info *ci = &d->in.camera_info;
+    if (register_check_size(ci->sensor_width, ci->sensor_height, why, sizeof why))
+        return reply_error(r, "device_error", "camera", "calibration.run: camera: %s", why), -1;
     const double *c = d->snap.stage.target_um;
     for (int k = 0; k < 2; k++)
         if (c[k] - step < d->in.limits.min_um[k] || c[k] + step > d->in.limits.max_um[k])
@@ -373,7 +377,13 @@ static void burn_traced(void *ctx, struct daemon *d, const struct job *j)
 static void focus_found(struct daemon *d, struct focus_run *f, const float *after)
 {
     struct register_spot sp;
-    if (register_spot(f->before, after, f->width, f->height, f->burn_um / d->cal.um_per_pixel, &sp)) {
+    int rc = register_spot(f->before, after, f->width, f->height, f->burn_um / d->cal.um_per_pixel, &sp);
+    if (rc == REGISTER_E_SIZE) {
+        focus_end(d, "device_error", "the camera's %d x %d px images cannot hold a %.4g px burn",
+                  f->width, f->height, f->burn_um / d->cal.um_per_pixel);
+        return;
+    }
+    if (rc) {
         focus_end(d, "internal", "out of memory finding the spot");
         return;
     }
@@ -482,6 +492,12 @@ static void start_focus(struct daemon *d, struct request *r, const struct calibr
     if (a->focus_at[0] < 0 || a->focus_at[1] < 0 || a->focus_at[0] > ci->sensor_width ||
         a->focus_at[1] > ci->sensor_height) {
         arg_bad(r, "focus_at", json_object_get(r->args, "focus_at"), "must be a pixel on the sensor");
+        return;
+    }
+    double side = a->burn_um / d->cal.um_per_pixel, fits = fmin(ci->sensor_width, ci->sensor_height);
+    if (!(side <= fits)) {
+        reply_error(r, "invalid_argument", "burn_um", "calibration.run: burn_um: %g um is %.4g px, more than "
+                    "the %g px sensor's smaller side (got %g)", a->burn_um, side, fits, a->burn_um);
         return;
     }
     if (!d->sup.armed_until_ns) {

@@ -7,6 +7,7 @@
 
 #include <complex.h>
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -103,10 +104,27 @@ static void fourier_shift(const cpx *fimg, int n, const double d[2], cpx *tmp, d
         out[i] = creal(tmp[i]);
 }
 
+int register_check_size(int w, int h, char *err, size_t n)
+{
+    const char *side = w < REGISTER_MIN_PX ? "width" : h < REGISTER_MIN_PX ? "height" : NULL;
+    if (side) {
+        snprintf(err, n, "image %s: %d px is too small to register (at least %d)", side,
+                 w < REGISTER_MIN_PX ? w : h, REGISTER_MIN_PX);
+        return REGISTER_E_SIZE;
+    }
+    if ((long long)w * h > REGISTER_MAX_PIXELS) {
+        snprintf(err, n, "image size: %d x %d px is more than %lld pixels", w, h, REGISTER_MAX_PIXELS);
+        return REGISTER_E_SIZE;
+    }
+    return 0;
+}
+
 int register_size(int w, int h)
 {
+    if (w < REGISTER_MIN_PX || h < REGISTER_MIN_PX)
+        return 0;
     int n = 256;
-    while (n > 8 && (n > w || n > h))
+    while (n > REGISTER_MIN_PX && (n > w || n > h))
         n >>= 1;
     return n;
 }
@@ -121,6 +139,9 @@ static void crop(const float *img, int w, int h, int n, double *out)
 
 int register_shift(const float *a, const float *b, int w, int h, double d[2])
 {
+    char why[96];
+    if (register_check_size(w, h, why, sizeof why))
+        return REGISTER_E_SIZE;
     int n = register_size(w, h);
     size_t nn = (size_t)n * n;
     double *ca = malloc(nn * sizeof *ca), *cb = malloc(nn * sizeof *cb), *win = malloc(n * sizeof *win),
@@ -145,7 +166,7 @@ int register_shift(const float *a, const float *b, int w, int h, double d[2])
         }
     }
     free(ca), free(cb), free(win), free(moved), free(fa), free(fb), free(tmp);
-    return ok ? 0 : -1;
+    return ok ? 0 : REGISTER_E_MEMORY;
 }
 
 int register_fit(const double (*ds)[2], const double (*du)[2], int n, struct register_fit *out)
@@ -261,10 +282,13 @@ static double moments(const float *d, int w, int h, const double c[2], double r,
 int register_spot(const float *before, const float *after, int w, int h, double side_px,
                   struct register_spot *out)
 {
+    char why[96];
+    if (register_check_size(w, h, why, sizeof why) || !(side_px >= 0 && side_px <= (w < h ? w : h)))
+        return REGISTER_E_SIZE;
     size_t n = (size_t)w * h;
     float *d = malloc(n * sizeof *d), *tmp = malloc(n * sizeof *tmp);
     if (!d || !tmp)
-        return free(d), free(tmp), -1;
+        return free(d), free(tmp), REGISTER_E_MEMORY;
     for (size_t i = 0; i < n; i++)
         d[i] = tmp[i] = before[i] - after[i];
     double bg, sigma, peak, c[2], m[2];

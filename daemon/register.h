@@ -18,10 +18,21 @@
 
 #include <stddef.h>
 
-/* The largest power of two that fits both sides, at most 256: the crop that is registered. */
+/* The smallest side registered, and the largest image (pixels) taken. */
+#define REGISTER_MIN_PX 8
+#define REGISTER_MAX_PIXELS ((long long)1 << 28)
+/* The codes of register_shift and register_spot. */
+#define REGISTER_E_MEMORY (-1)
+#define REGISTER_E_SIZE (-2)
+
+/* 0 if a w x h image can be registered; else REGISTER_E_SIZE with a message naming the side
+ * and its value in err ("image width: 4 px is too small to register (at least 8)"). */
+int register_check_size(int w, int h, char *err, size_t n);
+/* The largest power of two that fits both sides, at most 256: the crop that is registered
+ * (0 when a side is under REGISTER_MIN_PX). */
 int register_size(int w, int h);
 /* a, b: w x h images (row-major); the n x n centre crops are registered, n = register_size.
- * 0, or -1 when out of memory. */
+ * 0, REGISTER_E_MEMORY, or REGISTER_E_SIZE for a size register_check_size refuses. */
 int register_shift(const float *a, const float *b, int w, int h, double d[2]);
 
 struct register_fit {
@@ -40,8 +51,9 @@ int register_fit(const double (*ds)[2], const double (*du)[2], int n, struct reg
  * background of a ring around it, recentred until it stays). snr: the spot's darkening over
  * the noise of one box; compact: the share of the darkening within 3 sides that lies within
  * 1.5 (a fibre severed beyond the spot spreads it: far from 1); next: the darkest box 3 sides
- * or more away against this one (another mark, or a streak: near 1). 0, or -1 when out of
- * memory. */
+ * or more away against this one (another mark, or a streak: near 1). 0, REGISTER_E_MEMORY,
+ * or REGISTER_E_SIZE for a size register_check_size refuses or a side_px that is not a number
+ * between 0 and the image's smaller side. */
 struct register_spot {
     double at[2];             /* pixel coordinates: pixel i spans [i, i + 1) */
     double snr, compact, next;

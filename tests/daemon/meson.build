@@ -18,3 +18,7 @@ commands_env.set('FESLA_PLUGIN_DIR', meson.project_build_root() / 'drivers')
 test('commands', executable('test-commands', 'test-commands.c',
     dependencies: [feslad_core_dep, cmocka]),
   suite: 'daemon', env: commands_env, depends: [sim_module], timeout: 300, is_parallel: false)
+# Image registration for calibration.run, at the edges of its sizes (under ASan in scripts/test).
+test('register', executable('test-register', 'test-register.c', '../../daemon/register.c',
+    include_directories: daemon_inc, dependencies: [cmocka, libm]),
+  suite: 'daemon', env: test_env)
