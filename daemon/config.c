@@ -2,6 +2,7 @@
 #include "config.h"
 
 #include "fesla-driver-util.h"
+#include "readfile.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -10,8 +11,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <fcntl.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
 /* What `feslad --sim` runs on: every device simulated, all in one world. */
@@ -456,7 +455,7 @@ static int check_model(struct config *c, char *err, size_t n)
     int line = line_of(c, "planner", "model");
     snprintf(c->model_source, sizeof c->model_source, "%s", path);
     char text[65536], why[200];
-    ssize_t len = config_read_file(path, text, sizeof text, why, sizeof why);
+    ssize_t len = readfile_path(path, text, sizeof text, why, sizeof why);
     if (len < 0)
         return bad(c, err, n, line, "planner", "model", path, "%s", why);
     fesla_error pe;
@@ -478,29 +477,6 @@ static int check(struct config *c, char *err, size_t n)
     return check_model(c, err, n);
 }
 
-ssize_t config_read_file(const char *path, char *buf, size_t size, char *why, size_t n)
-{
-    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
-    struct stat st;
-    if (fd < 0)
-        return snprintf(why, n, "cannot open: %s", strerror(errno)), -1;
-    if (fstat(fd, &st) || !S_ISREG(st.st_mode)) {
-        close(fd);
-        return snprintf(why, n, "not a regular file"), -1;
-    }
-    if ((size_t)st.st_size >= size) {
-        close(fd);
-        return snprintf(why, n, "larger than %zu bytes", size - 1), -1;
-    }
-    size_t len = 0;
-    ssize_t got;
-    while (len < size - 1 && (got = read(fd, buf + len, size - 1 - len)) > 0)
-        len += (size_t)got;
-    close(fd);
-    buf[len] = 0;
-    return (ssize_t)len;
-}
-
 int config_load(struct config *c, const char *path, char *err, size_t n)
 {
     memset(c, 0, sizeof *c);
@@ -511,7 +487,7 @@ int config_load(struct config *c, const char *path, char *err, size_t n)
         snprintf(c->source, sizeof c->source, "%s", path);
         size_t cap = 1 << 16;
         char why[200];
-        ssize_t got = (file = malloc(cap)) ? config_read_file(path, file, cap, why, sizeof why) : -1;
+        ssize_t got = (file = malloc(cap)) ? readfile_path(path, file, cap, why, sizeof why) : -1;
         if (got < 0) {
             free(file);
             return fail(err, n, "%s: %s", path, file ? why : "out of memory");

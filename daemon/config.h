@@ -90,9 +90,6 @@ int config_set(struct config *c, const char *section, const char *key, const cha
  * above with the key's line; always -1. */
 int config_option_error(const struct config *c, const char *section, const char *message,
                         char *err, size_t n);
-/* Read a regular file whole into buf (NUL-terminated): its length, or -1 with why ("cannot
- * open: ...", "not a regular file", "larger than N bytes"). Never blocks on a FIFO or device. */
-ssize_t config_read_file(const char *path, char *buf, size_t size, char *why, size_t n);
 
 const char *config_get(const struct config *c, const char *section, const char *key);
 /* The options of a device section (everything but `driver`), pointing into c. */

@@ -9,6 +9,8 @@
  */
 #include "datapath.h"
 
+#include "readfile.h"
+
 #include <errno.h>
 #include <fcntl.h>
 #include <limits.h>
@@ -202,22 +204,8 @@ ssize_t datapath_read(const char *root, const char *given, char *buf, size_t siz
     /* resolved without links; O_NOFOLLOW and O_NONBLOCK keep a file swapped since then from
      * leading out or blocking */
     int fd = open(path, O_RDONLY | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
-    struct stat st;
     if (fd < 0)
         return why(w, n, "cannot open it: %s", strerror(errno));
-    if (fstat(fd, &st) || !S_ISREG(st.st_mode)) {
-        close(fd);
-        return why(w, n, "not a regular file");
-    }
-    if ((size_t)st.st_size >= size) {
-        close(fd);
-        return why(w, n, "larger than %zu bytes", size - 1);
-    }
-    size_t len = 0;
-    ssize_t got;
-    while (len < size - 1 && (got = read(fd, buf + len, size - 1 - len)) > 0)
-        len += (size_t)got;
-    close(fd);
-    buf[len] = 0;
-    return (ssize_t)len;
+    ssize_t len = readfile_fd(fd, buf, size, w, n);
+    return len < 0 ? DATAPATH_BAD : len;
 }

@@ -36,6 +36,7 @@ feslad_core_src = files(
   'register.c',
   'outline.c',
   'delivery.c',
+  'readfile.c',
   'datapath.c',
   'session.c',
   'tracker.c',
