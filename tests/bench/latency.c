@@ -13,11 +13,11 @@
  *
  *   latency [FESLAD] [--cuts N]       (FESLAD default: build-release/daemon/feslad)
  */
+#include "simd.h"
+
 #include <jansson.h>
 #include <pthread.h>
 #include <signal.h>
-#include <fcntl.h>
-#include <spawn.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -26,7 +26,6 @@
 #include <unistd.h>
 #include <zmq.h>
 
-extern char **environ;
 static char cmd_ep[512], dir[256];
 static void *ctx;
 
@@ -115,23 +114,11 @@ int main(int argc, char **argv)
     snprintf(dir, sizeof dir, "/tmp/fesla-latency-XXXXXX");
     if (!mkdtemp(dir))
         return 1;
-    char conf[512], ev_ep[512], data[512], log[512];
-    snprintf(conf, sizeof conf, "%s/feslad.conf", dir);
+    char ev_ep[512], log[512];
     snprintf(cmd_ep, sizeof cmd_ep, "ipc://%s/command", dir);
     snprintf(ev_ep, sizeof ev_ep, "ipc://%s/events", dir);
-    snprintf(data, sizeof data, "%s/data", dir);
-    snprintf(log, sizeof log, "%s/feslad.log", dir);
-    FILE *f = fopen(conf, "w");
-    fprintf(f, "[stage]\ndriver = sim\n[shutter]\ndriver = sim\n[gate]\ndriver = sim\n"
-               "[camera]\ndriver = sim\nreadout_s = 0.008\n");
-    fclose(f);
-    char *args[] = {(char *)feslad, "--config", conf, "--command", cmd_ep, "--events", ev_ep,
-                    "--data-dir", data, NULL};
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 2, log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    pid_t pid;
-    if (posix_spawn(&pid, feslad, &fa, NULL, args, environ)) {
+    pid_t pid = simd_spawn(feslad, dir, cmd_ep, ev_ep, log, sizeof log);
+    if (pid < 0) {
         perror(feslad);
         return 1;
     }

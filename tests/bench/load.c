@@ -16,11 +16,11 @@
  *   load [FESLAD] [--seconds S] [--clients N] [--slow N] [--think-ms T] [--no-camera]
  *   (FESLAD default build-release/daemon/feslad; S default 60 for the daemon, S/3 the floor)
  */
-#include <fcntl.h>
+#include "simd.h"
+
 #include <jansson.h>
 #include <pthread.h>
 #include <signal.h>
-#include <spawn.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -31,7 +31,6 @@
 #include <unistd.h>
 #include <zmq.h>
 
-extern char **environ;
 static void *ctx;
 static char dir[256], cmd_ep[512], ev_ep[512], echo_ep[512];
 static atomic_int stop_all;
@@ -232,21 +231,9 @@ static int ask(const char *req, int timeout_ms)
 
 static pid_t start_daemon(const char *feslad)
 {
-    char conf[512], data[512], log[512];
-    snprintf(conf, sizeof conf, "%s/feslad.conf", dir);
-    snprintf(data, sizeof data, "%s/data", dir);
-    snprintf(log, sizeof log, "%s/feslad.log", dir);
-    FILE *f = fopen(conf, "w");
-    fprintf(f, "[stage]\ndriver = sim\n[shutter]\ndriver = sim\n[gate]\ndriver = sim\n"
-               "[camera]\ndriver = sim\nreadout_s = 0.008\n");
-    fclose(f);
-    char *args[] = {(char *)feslad, "--config", conf, "--command", cmd_ep, "--events", ev_ep,
-                    "--data-dir", data, NULL};
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 2, log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    pid_t pid;
-    if (posix_spawn(&pid, feslad, &fa, NULL, args, environ))
+    char log[512];
+    pid_t pid = simd_spawn(feslad, dir, cmd_ep, ev_ep, log, sizeof log);
+    if (pid < 0)
         return -1;
     for (int i = 0; i < 200; i++)
         if (ask("{\"id\":1,\"cmd\":\"status\"}", 200) == 0)
