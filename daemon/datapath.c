@@ -1,11 +1,16 @@
 /* datapath.c — paths clients give for files inside [daemon] data_dir (run files, protocol
  * files), resolved without ever leaving it.
  *
- * A client names a file relative to data_dir (or absolute, inside it). The path is walked one
- * component at a time from data_dir with openat() and O_NOFOLLOW: a symbolic link, a FIFO, a
- * device or a socket anywhere on the way is refused, so nothing outside data_dir is read,
- * created or blocked on, whatever links a user has made inside it. Every check is made before
- * anything is created; only then are the missing directories made. Control thread.
+ * A client names a file relative to data_dir (or absolute, inside it). Its directories are
+ * opened from data_dir's descriptor by one openat2() with RESOLVE_BENEATH and
+ * RESOLVE_NO_SYMLINKS (Linux >= 5.6), or, where that fails (an older kernel, or something on
+ * the way that is wrong, which the walk then names), one component at a time with openat()
+ * and O_NOFOLLOW: a symbolic link, a FIFO, a device or a socket anywhere on the way is
+ * refused, so nothing outside data_dir is read, created or blocked on, whatever links a user
+ * has made inside it. A file that is read is then opened relative to the directory that was
+ * checked, never by its path again, so a link swapped in meanwhile is not followed. Every
+ * check is made before anything is created; only then are the missing directories made
+ * (mkdirat, from the same descriptors). Control thread.
  */
 #include "datapath.h"
 
@@ -13,12 +18,15 @@
 
 #include <errno.h>
 #include <fcntl.h>
+#include <linux/openat2.h>
 #include <limits.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/syscall.h>
 #include <unistd.h>
 
 static int why(char *w, size_t n, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
@@ -54,17 +62,37 @@ static int check_spelling(const char *given, char *w, size_t n)
     return 0;
 }
 
+/* The directories of rel in one openat2() from dirfd, beneath it and with no symbolic link
+ * anywhere (Linux >= 5.6): a descriptor, or -1 (errno set; ENOSYS on an older kernel). */
+static int open_beneath(int dirfd, const char *dirs, int flags)
+{
+    struct open_how how = {.flags = (uint64_t)(flags | O_CLOEXEC | O_NOCTTY),
+                           .resolve = RESOLVE_BENEATH | RESOLVE_NO_SYMLINKS | RESOLVE_NO_MAGICLINKS};
+    return (int)syscall(SYS_openat2, dirfd, dirs, &how, sizeof how);
+}
+
 /* Walk the directories of rel (components separated by '/') from dirfd, refusing anything but
  * real directories. With make, missing ones are created; without, the walk stops at the
  * first missing one (*missing set). Returns the last directory's descriptor (closed by the
- * caller), or -1 with w set. */
+ * caller), or -1 with w set (-2: the server's failure, not the path's). */
 static int walk(int dirfd, const char *rel, int make, int *missing, char *w, size_t n)
 {
     char buf[3100];
     snprintf(buf, sizeof buf, "%s", rel);
     char *last = strrchr(buf, '/');
+    if (last && !make) { /* one call when it all exists; the walk below says what is wrong */
+        *last = 0;
+        int fd = open_beneath(dirfd, buf, O_RDONLY | O_DIRECTORY);
+        if (fd >= 0)
+            return fd;
+        *last = '/';
+    }
     int fd = dup(dirfd);
-    if (!last || fd < 0)
+    if (fd < 0) {
+        snprintf(w, n, "data_dir: cannot open it again: %s", strerror(errno));
+        return -2;
+    }
+    if (!last)
         return fd;
     *last = 0;
     for (char *c = strtok(buf, "/"); c && fd >= 0; c = strtok(NULL, "/")) {
@@ -146,8 +174,11 @@ static int anywhere(const char *given, int flags, char *out, size_t size, char *
     return flags & DATAPATH_EXISTING_OK ? 0 : why(w, n, "exists (pass overwrite: true to replace it)");
 }
 
-int datapath_resolve(const char *root, const char *given, int flags, char *out, size_t size,
-                     char *w, size_t n)
+/* datapath_resolve; with keep, the descriptor of the file's directory is left in *keep (the
+ * caller closes it; -1 for an allow_any_path file) so that the file is opened relative to
+ * it, never by its path again. */
+static int locate(const char *root, const char *given, int flags, char *out, size_t size,
+                  int *keep, char *w, size_t n)
 {
     int rc = check_spelling(given, w, n);
     char real[PATH_MAX];
@@ -164,7 +195,7 @@ int datapath_resolve(const char *root, const char *given, int flags, char *out, 
     /* everything checked first; then, and only for a real run, the directories made */
     fd = walk(rootfd, rel, 0, &missing, w, n);
     if (fd < 0 && !missing) {
-        rc = DATAPATH_BAD;
+        rc = fd == -2 ? DATAPATH_SERVER : DATAPATH_BAD;
         goto done;
     }
     if (fd >= 0) {
@@ -178,14 +209,19 @@ int datapath_resolve(const char *root, const char *given, int flags, char *out, 
         } else if (flags & DATAPATH_MUST_EXIST) {
             rc = why(w, n, "no such file in data_dir");
         }
-        close(fd), fd = -1;
     } else if (flags & DATAPATH_MUST_EXIST) {
         rc = why(w, n, "no such file in data_dir");
     }
-    if (!rc && (flags & DATAPATH_CREATE_DIRS) && (fd = walk(rootfd, rel, 1, &missing, w, n)) < 0)
-        rc = DATAPATH_SERVER;
+    if (!rc && (flags & DATAPATH_CREATE_DIRS)) {
+        if (fd >= 0)
+            close(fd);
+        if ((fd = walk(rootfd, rel, 1, &missing, w, n)) < 0)
+            rc = DATAPATH_SERVER;
+    }
     if (!rc && snprintf(out, size, "%s/%s", real, rel) >= (int)size)
         rc = why(w, n, "is too long");
+    if (!rc && keep)
+        *keep = fd, fd = -1;
 done:
     if (fd >= 0)
         close(fd);
@@ -193,19 +229,41 @@ done:
     return rc;
 }
 
+int datapath_resolve(const char *root, const char *given, int flags, char *out, size_t size,
+                     char *w, size_t n)
+{
+    return locate(root, given, flags, out, size, NULL, w, n);
+}
+
+/* The file name in dirfd, opened to read: beneath it and never through a link, whatever was
+ * swapped in since it was checked (O_NOFOLLOW alone where openat2 is missing); without
+ * blocking on a FIFO. */
+static int open_in(int dirfd, const char *name)
+{
+    int flags = O_RDONLY | O_NOFOLLOW | O_NONBLOCK;
+    int fd = open_beneath(dirfd, name, flags);
+    if (fd < 0 && (errno == ENOSYS || errno == EPERM))
+        fd = openat(dirfd, name, flags | O_CLOEXEC | O_NOCTTY);
+    return fd;
+}
+
 ssize_t datapath_read(const char *root, const char *given, char *buf, size_t size, char *w,
                       size_t n)
 {
     char path[PATH_MAX + 3100];
-    int rc = datapath_resolve(root, given, DATAPATH_MUST_EXIST | DATAPATH_EXISTING_OK, path,
-                              sizeof path, w, n);
+    int dirfd = -1;
+    int rc = locate(root, given, DATAPATH_MUST_EXIST | DATAPATH_EXISTING_OK, path, sizeof path,
+                    &dirfd, w, n);
     if (rc)
         return rc;
-    /* resolved without links; O_NOFOLLOW and O_NONBLOCK keep a file swapped since then from
-     * leading out or blocking */
-    int fd = open(path, O_RDONLY | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
+    const char *name = strrchr(path, '/') + 1;
+    int fd = dirfd >= 0 ? open_in(dirfd, name)
+                        : open(path, O_RDONLY | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
+    int err = errno;
+    if (dirfd >= 0)
+        close(dirfd);
     if (fd < 0)
-        return why(w, n, "cannot open it: %s", strerror(errno));
+        return why(w, n, "cannot open it: %s", strerror(err));
     ssize_t len = readfile_fd(fd, buf, size, w, n);
     return len < 0 ? DATAPATH_BAD : len;
 }

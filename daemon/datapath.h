@@ -23,7 +23,8 @@ enum {
 int datapath_resolve(const char *root, const char *given, int flags, char *out, size_t size,
                      char *why, size_t n);
 /* Read the regular file root/given whole (at most size - 1 bytes, NUL-terminated): its
- * length, or DATAPATH_BAD/DATAPATH_SERVER with why. Never follows a link, never blocks. */
+ * length, or DATAPATH_BAD/DATAPATH_SERVER with why. Never follows a link, not even one swapped
+ * in after the checks (the file is opened relative to its checked directory), never blocks. */
 ssize_t datapath_read(const char *root, const char *given, char *buf, size_t size, char *why,
                       size_t n);
 

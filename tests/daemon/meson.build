@@ -22,3 +22,8 @@ test('commands', executable('test-commands', 'test-commands.c',
 test('register', executable('test-register', 'test-register.c', '../../daemon/register.c',
     include_directories: daemon_inc, dependencies: [cmocka, libm]),
   suite: 'daemon', env: test_env)
+# Paths inside data_dir against a directory swapped for a link, and running out of descriptors.
+test('datapath', executable('test-datapath', 'test-datapath.c', '../../daemon/datapath.c',
+    '../../daemon/readfile.c', include_directories: daemon_inc,
+    dependencies: [cmocka, dependency('threads')]),
+  suite: 'daemon', env: test_env)
