@@ -2,7 +2,8 @@
  * and the daemon's memory over time.
  *
  * Starts feslad --sim (its camera streaming to an HDF5 file with previews, so the event bus is
- * busy) on temporary ipc:// endpoints. Then, in one run:
+ * busy) on temporary ipc:// endpoints. Then, in one run, in ROUNDS turns (so that both phases
+ * see the same machine, however its load changes):
  *   1. the floor: an echo server in this process (a ROUTER answering every request with the
  *      bytes of a real `status` reply) under the same clients, so that what libzmq, the kernel
  *      and this machine cost is measured beside the daemon, not guessed;
@@ -10,10 +11,12 @@
  *      think time apart, while SLOW subscribers take every topic and read one message every
  *      200 ms (they fall behind; the daemon must not wait for them); the daemon's RSS is
  *      sampled every second.
- * Printed: requests, p50/p99/p99.9/max per phase, the p99 ratio, the replies lost, and RSS
- * over time with its growth over the second half. Goal (issue 14): status p99 <= 3 ms.
+ * Printed: requests, p50/p99/p99.9/max per phase, the p99 ratio, the replies lost, the
+ * daemon's CPU time per status request (its CPU while asked, less its CPU while the echo
+ * server was asked), and RSS over time with its growth over the second half. Goal (issue
+ * 14): status p99 <= 3 ms.
  *
- *   load [FESLAD] [--seconds S] [--clients N] [--slow N] [--think-ms T] [--no-camera]
+ *   load [FESLAD] [--seconds S] [--clients N] [--slow N] [--think-ms T] [--rounds R] [--no-camera]
  *   (FESLAD default build-release/daemon/feslad; S default 60 for the daemon, S/3 the floor)
  */
 #include "simd.h"
@@ -166,18 +169,44 @@ static void run_clients(const char *ep, int n, double seconds, long think_us, st
     free(c);
 }
 
+/* The daemon's CPU time so far (user + system, all threads), in seconds. */
+static double cpu_s(pid_t pid)
+{
+    char p[64], buf[2048];
+    snprintf(p, sizeof p, "/proc/%d/stat", (int)pid);
+    FILE *f = fopen(p, "r");
+    size_t n = f ? fread(buf, 1, sizeof buf - 1, f) : 0;
+    if (f)
+        fclose(f);
+    buf[n] = 0;
+    char *c = strrchr(buf, ')'); /* then: state ppid ... utime (14th) stime (15th) */
+    unsigned long ut = 0, st = 0;
+    if (!c || sscanf(c + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %lu %lu", &ut, &st) != 2)
+        return 0;
+    return (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
+}
+
+/* The two phases in turns, ROUNDS slices each, so that both see the same machine (a loaded
+ * one changes from second to second); the daemon's CPU time is taken over each. */
 struct run_args {
-    const char *ep;
-    int n;
-    double seconds;
+    pid_t pid;
+    int n, rounds;
+    double floor_s, seconds;
     long think_us;
-    struct lat *all;
+    struct lat *floor, *all;
+    double cpu_floor, cpu_status; /* the daemon's CPU seconds during each phase */
 };
 
 static void *run_main(void *arg)
 {
     struct run_args *a = arg;
-    run_clients(a->ep, a->n, a->seconds, a->think_us, a->all);
+    for (int r = 0; r < a->rounds; r++) {
+        double c0 = cpu_s(a->pid);
+        run_clients(echo_ep, a->n, a->floor_s / a->rounds, a->think_us, a->floor);
+        double c1 = cpu_s(a->pid);
+        run_clients(cmd_ep, a->n, a->seconds / a->rounds, a->think_us, a->all);
+        a->cpu_floor += c1 - c0, a->cpu_status += cpu_s(a->pid) - c1;
+    }
     return NULL;
 }
 
@@ -248,7 +277,7 @@ int main(int argc, char **argv)
     double seconds = 60;
     int nclients = 50, nslow = 10;
     long think_us = 20000;
-    int camera = 1;
+    int camera = 1, rounds = 6;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--seconds") && i + 1 < argc)
             seconds = atof(argv[++i]);
@@ -256,6 +285,8 @@ int main(int argc, char **argv)
             nclients = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--slow") && i + 1 < argc)
             nslow = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--rounds") && i + 1 < argc)
+            rounds = atoi(argv[++i]) > 0 ? atoi(argv[i]) : 1;
         else if (!strcmp(argv[i], "--no-camera"))
             camera = 0;
         else if (!strcmp(argv[i], "--think-ms") && i + 1 < argc)
@@ -289,24 +320,23 @@ int main(int argc, char **argv)
     pthread_create(&echo, NULL, echo_main, NULL);
     struct lat floor_lat = {0}, d_lat = {0};
     double floor_s = seconds / 3 < 5 ? 5 : seconds / 3;
-    run_clients(echo_ep, nclients, floor_s, think_us, &floor_lat);
-    report("libzmq echo (floor)", &floor_lat, floor_s);
     pthread_t *slow = calloc((size_t)nslow, sizeof *slow);
     long *got = calloc((size_t)nslow, sizeof *got);
     for (int i = 0; i < nslow; i++)
         pthread_create(&slow[i], NULL, slow_main, &got[i]);
     /* the clients in a thread of their own; this one samples the daemon's memory */
-    struct run_args ra = {cmd_ep, nclients, seconds, think_us, &d_lat};
+    struct run_args ra = {pid, nclients, rounds, floor_s, seconds, think_us, &floor_lat, &d_lat, 0, 0};
     pthread_t runner;
     pthread_create(&runner, NULL, run_main, &ra);
-    int nsamples = (int)seconds + 1;
+    int nsamples = (int)(seconds + floor_s) + 1;
     long *rss = calloc((size_t)nsamples + 1, sizeof *rss);
     int ns = 0;
-    for (int64_t t0 = mono_ns(); ns < nsamples && mono_ns() - t0 < (int64_t)(seconds * 1e9); ns++) {
+    for (int64_t t0 = mono_ns(); ns < nsamples && mono_ns() - t0 < (int64_t)((seconds + floor_s) * 1e9); ns++) {
         rss[ns] = rss_kb(pid);
         sleep_us(1000000);
     }
     pthread_join(runner, NULL);
+    report("libzmq echo (floor)", &floor_lat, floor_s);
     report("feslad status", &d_lat, seconds);
     atomic_store(&stop_all, 1);
     long total = 0;
@@ -316,6 +346,12 @@ int main(int argc, char **argv)
     double p99f = pct(&floor_lat, 0.99), p99d = pct(&d_lat, 0.99);
     printf("status p99 %.3f ms = %.2f x the echo floor's %.3f ms (goal <= 3 ms)\n", p99d,
            p99f > 0 ? p99d / p99f : 0, p99f);
+    /* what the daemon spends on status: its CPU while asked, less its CPU meanwhile (camera,
+     * previews, events) as measured while the echo server was asked instead */
+    double busy = ra.cpu_status - ra.cpu_floor * seconds / floor_s;
+    printf("feslad CPU: %.2f s while asked status, %.2f s while idle (per second alike); "
+           "%.1f us per status request\n", ra.cpu_status, ra.cpu_floor,
+           d_lat.n ? busy / (double)d_lat.n * 1e6 : 0);
     printf("slow subscribers read %ld messages in all (each 5/s at most)\n", total);
     printf("feslad RSS (MB), every %d s:", ns > 20 ? ns / 20 : 1);
     for (int i = 0; i < ns; i += ns > 20 ? ns / 20 : 1)
