@@ -60,11 +60,8 @@ static const char *shutter_name(const struct daemon *d)
     return s->shutter.state == FESLA_SHUTTER_CLOSED ? "closed" : "open";
 }
 
-static void cmd_status(struct daemon *d, struct request *r)
+static json_t *status_json(struct daemon *d)
 {
-    static const char *const known[] = {NULL};
-    if (arg_known(r, known))
-        return;
     const struct motion_snapshot *s = &d->snap;
     static const char *sh_state[] = {"closed", "opening", "open", "closing"};
     json_t *o = json_pack(
@@ -85,7 +82,35 @@ static void cmd_status(struct daemon *d, struct request *r)
                                      : json_null());
     json_object_set_new(o, "health", health_json(d));
     subsystems_status(d, o);
-    reply_ok(r, o);
+    return o;
+}
+
+/* When nothing has happened since the last status (no turn of the loop, no other command: a
+ * burst of clients asking status in one turn), its text is sent again: building and printing
+ * it is most of what a status costs. */
+static void cmd_status(struct daemon *d, struct request *r)
+{
+    static const char *const known[] = {NULL};
+    if (arg_known(r, known))
+        return;
+    if (r->capture) { /* an internal request wants it as JSON */
+        reply_ok(r, status_json(d));
+        return;
+    }
+    struct status_cache *c = &d->status_cache;
+    if (!c->text || c->gen + 1 != d->gen) {
+        json_t *o = status_json(d);
+        char *text = json_dumps(o, JSON_COMPACT | JSON_ENSURE_ASCII);
+        json_decref(o);
+        if (!text) {
+            reply_error(r, "internal", NULL, "status: out of memory");
+            return;
+        }
+        free(c->text);
+        c->text = text, c->len = strlen(text);
+    }
+    c->gen = d->gen;
+    reply_ok_text(r, c->text, c->len);
 }
 
 static void cmd_config_get(struct daemon *d, struct request *r)

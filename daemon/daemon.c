@@ -144,6 +144,7 @@ void daemon_turn(struct daemon *d, int timeout_ms)
         it[n++] = (zmq_pollitem_t){d->watch[i].sock, d->watch[i].fd, ZMQ_POLLIN, 0};
     if (zmq_poll(it, n, timeout_ms) < 0 && zmq_errno() != EINTR)
         return;
+    d->gen++; /* whatever arrived may change what status says */
     if (d->zap && (it[3].revents & ZMQ_POLLIN))
         auth_handle(&d->auth, d->zap);
     for (int i = 0, base = d->zap ? 4 : 3; i < d->nwatch && base + i < n; i++)
@@ -195,6 +196,8 @@ void daemon_close(struct daemon *d)
         d->planner = NULL;
     }
     subsystems_stop(d); /* the protocol ends, the run file is closed with everything so far */
+    free(d->status_cache.text);
+    d->status_cache.text = NULL;
     pending_free_all(&d->pending);
     server_close(d);
     if (d->motion_sock)

@@ -75,6 +75,15 @@ struct daemon {
     const struct job_listener *job_listeners[JOB_LISTENERS];
     int njob_listeners;
     unsigned long requests, bad_requests;
+    /* Advances at every turn of the loop and every command. A status whose own command is all
+     * that came since the last one would say the same: that one's text is sent again
+     * (cmd_info.c). */
+    uint64_t gen;
+    struct status_cache {
+        uint64_t gen;              /* gen when it was sent */
+        char *text;                /* the last status result, compact JSON; NULL if none */
+        size_t len;
+    } status_cache;
 
     char model_drift[320];         /* a cut left its model's box (cmd_identify.c); "" if not */
 

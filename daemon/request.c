@@ -24,6 +24,18 @@ static json_t *too_large(json_t *msg, size_t len)
                      "reply_too_large", "message", m);
 }
 
+/* The reply's text to the client that asked (none for a vanished one). */
+static void send_text(const struct request *r, const char *text, size_t len)
+{
+    if (!text || !r->sock)
+        return;
+    /* ROUTER without ROUTER_MANDATORY drops what it cannot route: a vanished client */
+    zmq_send(r->sock, r->ident, r->ident_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    if (r->delim)
+        zmq_send(r->sock, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    zmq_send(r->sock, text, len, ZMQ_DONTWAIT);
+}
+
 static void send_reply(const struct request *r, json_t *msg)
 {
     char *text = json_dumps(msg, JSON_COMPACT | JSON_ENSURE_ASCII);
@@ -43,15 +55,7 @@ static void send_reply(const struct request *r, json_t *msg)
         return;
     }
     json_decref(msg);
-    if (!text || !r->sock) {
-        free(text);
-        return;
-    }
-    /* ROUTER without ROUTER_MANDATORY drops what it cannot route: a vanished client */
-    zmq_send(r->sock, r->ident, r->ident_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    if (r->delim)
-        zmq_send(r->sock, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    zmq_send(r->sock, text, len, ZMQ_DONTWAIT);
+    send_text(r, text, len);
     free(text);
 }
 
@@ -83,6 +87,25 @@ void reply_ok(const struct request *r, json_t *result)
 {
     send_reply(r, json_pack("{sOsbso}", "id", r->id ? r->id : json_null(), "ok", 1, "result",
                             result ? result : json_object()));
+}
+
+void reply_ok_text(const struct request *r, const char *result, size_t len)
+{
+    if (r->capture || len > REPLY_MAX_BYTES - 1024) { /* wanted as JSON, or too large */
+        reply_ok(r, json_loadb(result, len, 0, NULL));
+        return;
+    }
+    char *id = json_dumps(r->id ? r->id : json_null(), JSON_COMPACT | JSON_ENSURE_ASCII | JSON_ENCODE_ANY);
+    size_t n = len + (id ? strlen(id) : 0) + 40;
+    char *text = id ? malloc(n) : NULL;
+    if (text) {
+        int k = snprintf(text, n, "{\"id\":%s,\"ok\":true,\"result\":", id);
+        memcpy(text + k, result, len);
+        memcpy(text + k + len, "}", 2);
+        send_text(r, text, (size_t)k + len + 1);
+    }
+    free(text);
+    free(id);
 }
 
 void reply_error(const struct request *r, const char *code, const char *field, const char *fmt,

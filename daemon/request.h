@@ -41,6 +41,8 @@ struct request {
 };
 
 void reply_ok(const struct request *r, json_t *result); /* takes result */
+/* reply_ok with the result already as compact JSON text (a reply that is cached) */
+void reply_ok_text(const struct request *r, const char *result, size_t len);
 void reply_error(const struct request *r, const char *code, const char *field, const char *fmt,
                  ...) __attribute__((format(printf, 4, 5)));
 void request_release(struct request *r);

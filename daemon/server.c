@@ -285,6 +285,7 @@ void api_dispatch(struct daemon *d, struct request *r)
                     role_name(r->role));
         return;
     }
+    d->gen++;
     c->run(d, r);
 }
 

@@ -196,6 +196,28 @@ def test_twenty_clients_at_once():
         assert not errors, errors[:5]
 
 
+def test_status_in_a_burst_says_what_is_true():
+    """Requests sent together are served in one turn of the loop, where a status may be sent
+    again as it was: never across a command that changed something (arm, disarm), and each
+    reply has its own id."""
+    with Daemon() as d:
+        for rnd in range(20):
+            ids = []
+            for k, (cmd, args) in enumerate([("status", {}), ("status", {}), ("arm", {"seconds": 30}),
+                                             ("status", {}), ("status", {}), ("disarm", {}),
+                                             ("status", {}), ("arm", {"seconds": 30}), ("status", {})]):
+                ids.append(1000 * rnd + k)
+                d.sock.send_json({"id": ids[-1], "cmd": cmd, "args": args})
+            got = {}
+            while len(got) < len(ids):
+                r = d.recv(timeout=20)
+                got[r["id"]] = r
+            assert all(got[i]["ok"] for i in ids), got
+            armed = [got[ids[k]]["result"]["armed"] for k in (0, 1, 3, 4, 6, 8)]
+            assert armed == [rnd > 0, rnd > 0, True, True, False, True], (rnd, armed)
+        d.ok("disarm")
+
+
 def test_plan_dry_run():
     with Daemon() as d:
         r = d.ok("plan", pattern=ARC, anchor={"stage": [100, 100, 100]}, detail=True)
@@ -250,5 +272,5 @@ def test_sigterm_exits_zero_and_safe():
 if __name__ == "__main__":
     run_tests([test_hello_status_config, test_every_error_code, test_hostile_messages,
                test_req_and_dealer_clients, test_events_seq_and_t, test_slow_subscriber_blocks_nothing,
-               test_twenty_clients_at_once, test_plan_dry_run, test_stage_move,
+               test_twenty_clients_at_once, test_status_in_a_burst_says_what_is_true, test_plan_dry_run, test_stage_move,
                test_sigterm_exits_zero_and_safe])
