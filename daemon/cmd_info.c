@@ -85,9 +85,12 @@ static json_t *status_json(struct daemon *d)
     return o;
 }
 
-/* When nothing has happened since the last status (no turn of the loop, no other command: a
- * burst of clients asking status in one turn), its text is sent again: building and printing
- * it is most of what a status costs. */
+/* When nothing has happened since the last status (no other command, no message from another
+ * thread, no event: d->gen) and it is at most STATUS_REUSE_NS old, its text is sent again:
+ * building and printing it is most of what a status costs, and many clients asking at once
+ * would otherwise each pay for the same answer. What changes with the clock alone (uptime,
+ * the arming's time left) is then that much older. */
+#define STATUS_REUSE_NS 5000000
 static void cmd_status(struct daemon *d, struct request *r)
 {
     static const char *const known[] = {NULL};
@@ -98,7 +101,8 @@ static void cmd_status(struct daemon *d, struct request *r)
         return;
     }
     struct status_cache *c = &d->status_cache;
-    if (!c->text || c->gen + 1 != d->gen) {
+    int64_t now = fesla_now_ns();
+    if (!c->text || c->gen + 1 != d->gen || now - c->built_ns > STATUS_REUSE_NS) {
         json_t *o = status_json(d);
         char *text = json_dumps(o, JSON_COMPACT | JSON_ENSURE_ASCII);
         json_decref(o);
@@ -107,7 +111,7 @@ static void cmd_status(struct daemon *d, struct request *r)
             return;
         }
         free(c->text);
-        c->text = text, c->len = strlen(text);
+        c->text = text, c->len = strlen(text), c->built_ns = now;
     }
     c->gen = d->gen;
     reply_ok_text(r, c->text, c->len);

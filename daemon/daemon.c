@@ -144,16 +144,15 @@ void daemon_turn(struct daemon *d, int timeout_ms)
         it[n++] = (zmq_pollitem_t){d->watch[i].sock, d->watch[i].fd, ZMQ_POLLIN, 0};
     if (zmq_poll(it, n, timeout_ms) < 0 && zmq_errno() != EINTR)
         return;
-    d->gen++; /* whatever arrived may change what status says */
     if (d->zap && (it[3].revents & ZMQ_POLLIN))
         auth_handle(&d->auth, d->zap);
     for (int i = 0, base = d->zap ? 4 : 3; i < d->nwatch && base + i < n; i++)
         if (it[base + i].revents & ZMQ_POLLIN)
-            d->watch[i].fn(d, d->watch[i].ctx);
-    if (it[1].revents & ZMQ_POLLIN)
-        on_motion(d);
+            d->gen++, d->watch[i].fn(d, d->watch[i].ctx);
+    if (it[1].revents & ZMQ_POLLIN) /* whatever arrives may change what status says */
+        d->gen++, on_motion(d);
     if (it[2].revents & ZMQ_POLLIN)
-        on_planner(d);
+        d->gen++, on_planner(d);
     /* a burst of clients is served in turns with everything else */
     for (int i = 0; i < 64 && (it[0].revents & ZMQ_POLLIN); i++) {
         int ev = 0;

@@ -75,12 +75,14 @@ struct daemon {
     const struct job_listener *job_listeners[JOB_LISTENERS];
     int njob_listeners;
     unsigned long requests, bad_requests;
-    /* Advances at every turn of the loop and every command. A status whose own command is all
-     * that came since the last one would say the same: that one's text is sent again
-     * (cmd_info.c). */
+    /* Advances at everything that may change what status says: every command, every message
+     * from the motion and planner threads or a watched socket, every event published. A
+     * status whose own command is all that came since the last one, a few milliseconds ago,
+     * would say the same: that one's text is sent again (cmd_info.c). */
     uint64_t gen;
     struct status_cache {
         uint64_t gen;              /* gen when it was sent */
+        int64_t built_ns;          /* when its text was made */
         char *text;                /* the last status result, compact JSON; NULL if none */
         size_t len;
     } status_cache;
@@ -106,6 +108,7 @@ void daemon_turn(struct daemon *d, int timeout_ms);
 void daemon_close(struct daemon *d);
 static inline void publish(struct daemon *d, const char *topic, json_t *ev)
 {
+    d->gen++;
     bus_publish(&d->bus, topic, ev);
 }
 int daemon_send_ptr(void *sock, const void *ptr);
