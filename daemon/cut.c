@@ -388,18 +388,18 @@ static int phase_start(struct run *r)
     /* a driver may sleep inside start() until start_at (pi-gcs does) */
     int rc = WATCHED_UNTIL(r, WATCH_STAGE, start_at,
                            r->in->stage->ops->start(r->in->stage, start_at, &t0, &e));
-    if (rc) {
-        /* A start that failed or hung may still have set the wave going (the controller took
-         * WGO, its answer was lost) with the picker enabled: the cut is filed from the moment
-         * it was asked, with whatever its recorder and picker say. */
+    /* A start that failed or hung may still have set the wave going (the controller took
+     * WGO, its answer was lost) with the picker enabled: the cut is filed from the moment it
+     * was asked, with whatever its recorder and picker say, and its stop stamped on that
+     * time line (trip() below). */
+    if (rc)
         t0 = asked > start_at ? asked : start_at;
-        if (!silent(r, rc, &e))
-            trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", bare("stage", e.message));
-    }
     r->t_start = t0;
     r->j->t_start_ns = t0;
     r->j->t_start_unix_ns = wall_from_mono(t0);
     r->dl.r.shutter_open_at_s = r->line ? 0 : (r->t_open - t0) * 1e-9;
+    if (rc && !silent(r, rc, &e))
+        trip(r, CUT_FAILED, rc, "stage: starting the wave: %s", bare("stage", e.message));
     r->c->running = r->j;
     r->c->tracing = 1;
     struct motion_msg started = {.type = MSG_CUT_STARTED, .job = r->j};
@@ -462,7 +462,7 @@ static int check_shutter(struct run *r, int64_t now)
     int opened = now - r->t_open > (int64_t)((r->P->opt.shutter_open_delay_s + 2e-3) * 1e9);
     if (!rc && !r->line && opened && ss.state != FESLA_SHUTTER_OPEN)
         rc = fesla_fail(&e, FESLA_E_STATE, "did not open");
-    if (rc && aborted(r))
+    if (rc == FESLA_E_STATE && aborted(r)) /* shut by the abort; a lost link is still a fault */
         return 1;
     if (rc) {
         trip(r, CUT_FAILED, rc, "shutter: %s", bare("shutter", e.message));

@@ -10,7 +10,8 @@
 #include <time.h>
 
 #define MAX_DEPTH 4    /* parameters whose values refer to parameters */
-#define MAX_N 100000   /* {n}: numbers tried for a free file name */
+#define MAX_N 1000     /* {n}: numbers tried for a free file name (each a dry acquire.start on
+                        * the control thread: bounded, also when {n} is not in the path) */
 
 struct ctx {
     const struct request *r;
@@ -327,7 +328,7 @@ json_t *protocol_expand(const struct request *r, json_t *doc, json_t *params,
             break;
     }
     if (steps && c.n > MAX_N)
-        arg_bad(r, "protocol.steps", json_string("{n}"), "no free file name for {n} up to 100000");
+        arg_bad(r, "protocol.steps", json_string("{n}"), "no free file name for {n} up to 1000");
     else if (steps) {
         out = json_copy(doc);
         json_object_del(out, "parameters");

@@ -48,7 +48,9 @@ struct session {
     const struct acq_tap *taps[ACQ_TAPS]; /* offered every frame (the tracker, the live image) */
     int ntaps;
     uint32_t cut_id;           /* the running cut whose row this run's file has, 0 if none */
-    size_t cut_sent;           /* its trace rows sent to the writer so far */
+    size_t cut_sent;           /* its trace rows the writer took so far */
+    int cut_stalled;           /* the writer's queue refused an update: no more until the end,
+                                * which then sends every row from cut_sent on */
 };
 
 static const struct subsystem session_subsystem;
@@ -479,10 +481,13 @@ void session_request_stop(struct daemon *d)
 
 /* ---- what the run file hears: events, moves and cuts ------------------------------------------ */
 
-static void to_writer(struct session *ss, struct acq_msg *m)
+/* 0 when the writer has it; otherwise (no run, or its queue full) it is freed. */
+static int to_writer(struct session *ss, struct acq_msg *m)
 {
-    if (!ss->acq || zmq_send(ss->sock, &m, sizeof m, ZMQ_DONTWAIT) != (int)sizeof m)
-        acq_msg_free(m);
+    if (ss->acq && zmq_send(ss->sock, &m, sizeof m, ZMQ_DONTWAIT) == (int)sizeof m)
+        return 0;
+    acq_msg_free(m);
+    return -1;
 }
 
 static void on_event(void *ctx, const char *topic, const json_t *ev, const char *text, size_t len)
@@ -576,8 +581,11 @@ static void file_running_cut(struct session *ss, const struct job *j, const doub
     c->reason = strdup("the record ends here: the run file closed (acquire.stop, a camera lost) "
                        "or the daemon died while the cut was running");
     c->cut.model_rms_um = c->cut.model_max_um = NAN;
-    ss->cut_sent += c->cut.ntrace;
-    to_writer(ss, c);
+    size_t rows_sent = c->cut.ntrace;
+    if (to_writer(ss, c) == 0)
+        ss->cut_sent += rows_sent;
+    else /* a later update would leave a hole in the trace: the final row brings the rest */
+        ss->cut_stalled = 1;
 }
 
 static void file_cut(struct session *ss, const struct job *j)
@@ -628,6 +636,7 @@ static void job_started(void *ctx, struct daemon *d, const struct job *j)
         return;
     ss->cut_id = j->cut_id;
     ss->cut_sent = 0;
+    ss->cut_stalled = 0;
     file_running_cut(ss, j, NULL, 0);
 }
 
@@ -636,7 +645,7 @@ static void job_progress(void *ctx, struct daemon *d, const struct job *j, const
 {
     (void)d;
     struct session *ss = ctx;
-    if (ss->acq && j->kind == JOB_CUT && ss->cut_id == j->cut_id)
+    if (ss->acq && j->kind == JOB_CUT && ss->cut_id == j->cut_id && !ss->cut_stalled)
         file_running_cut(ss, j, rows, n);
 }
 

@@ -25,9 +25,9 @@ const char *watchdog_device_name(int device)
     return device >= 0 && device <= WATCH_GATE ? n[device] : "executor";
 }
 
-/* The beam by every path: the picker, the stage stop (its lines low), then the shutter. The
- * shutter comes last: its safe() never waits for a hung call (drivers/portlock.h), but its
- * link is the slowest, and the two fast barriers must not queue behind it. */
+/* The beam by every path: the picker, the shutter, then the stage stop (its lines low). The
+ * shutter's safe() never waits for a hung call on its port (drivers/portlock.h); the stage's
+ * stop may have to write on the very link that hung (pi-gcs), so it comes last. */
 static void trip(struct watchdog *w, int64_t now)
 {
     long long zero = 0;
@@ -35,8 +35,8 @@ static void trip(struct watchdog *w, int64_t now)
     if (from) /* from here until abort_ns every path is closed */
         atomic_compare_exchange_strong(from, &zero, now);
     w->in->gate->ops->safe(w->in->gate);
-    w->in->stage->ops->safe(w->in->stage);
     w->in->shutter->ops->safe(w->in->shutter);
+    w->in->stage->ops->safe(w->in->stage);
     atomic_store(w->fault, 1);
     zero = 0;
     if (ab)
